@@ -1,0 +1,324 @@
+"""The nonlinear smoothing identification algorithm of Sec. II (steps 1 to 4) and its result.
+
+1. For the current parameters, smooth the data (Appendix A), warm-started from the last
+   smoothed solution, and evaluate J (Eq. 3).
+2. Evaluate the gradient of J with respect to the free parameters from the costates
+   (Eqs. 6 to 8).
+3. Update the parameters by the quasi-Newton step of Eq. (9), with the inverse Hessian from
+   the rank-two update (Appendix B) and a line search (B1).
+4. Repeat until the changes are small; then compute standard errors from an accurate
+   Hessian of the profiled cost (:mod:`smoothid.engine.uncertainty`).
+
+Parameters are optimised in scaled variables ``s = theta / typical`` so that a gyro bias of
+1e-4 rad/s and a scale factor near one are handled alike. The default typical sizes are: the
+model's ``parameter_typical`` for model parameters, 1e-2 for output scale factors and the
+output's noise standard deviation for output biases. With ``initial_hessian =
+"finite-difference"`` (default) the BFGS loop starts from a forward-difference Hessian of
+the exact gradient instead of the identity (Appendix B allows any positive definite start):
+it costs one smoothing per parameter and saves many iterations on badly scaled problems.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Literal, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .discretize import Discretization
+from .gradient import parameter_prior_cost, profiled_gradient
+from .model import Model
+from .problem import Data, Weights
+from .quasinewton import BFGSOptions, minimize_bfgs
+from .smoother import SmootherOptions, SmootherSolution, smooth
+from .uncertainty import ParameterStatistics, finite_difference_hessian, parameter_statistics
+
+__all__ = ["IdentifyOptions", "IdentificationResult", "identify", "ProfiledCost"]
+
+
+@dataclass(frozen=True)
+class IdentifyOptions:
+    """Options of the identification.
+
+    Attributes:
+        discretization: how f_c is discretised (Appendix A, hybrid systems).
+        smoother: stopping rules of the iterated smoother.
+        bfgs: stopping rules of the quasi-Newton loop.
+        initial_hessian: ``"finite-difference"`` or ``"identity"``.
+        uncertainty: compute standard errors and correlations at the optimum.
+        hessian_step: central-difference step of the uncertainty Hessian, in standard
+            errors estimated from the BFGS inverse Hessian.
+    """
+
+    discretization: Discretization = Discretization()
+    smoother: SmootherOptions = SmootherOptions()
+    bfgs: BFGSOptions = BFGSOptions()
+    initial_hessian: Literal["finite-difference", "identity"] = "finite-difference"
+    uncertainty: bool = True
+    hessian_step: float = 0.1
+
+
+@dataclass
+class IdentificationResult:
+    """Everything needed to judge and use an identification.
+
+    Arrays are NumPy; ``N`` samples, ``n`` states, ``q`` noises, ``m`` outputs, ``k`` free
+    parameters. Residuals and outputs are NaN where the measurement is missing.
+    """
+
+    model: Model
+    names: tuple[str, ...]
+    estimates: np.ndarray  # (k,)
+    stderr: np.ndarray  # (k,)
+    correlation: np.ndarray  # (k, k)
+    covariance: np.ndarray  # (k, k)
+    theta_full: np.ndarray  # (P,)
+    initial_theta_full: np.ndarray  # (P,)
+    time: np.ndarray  # (N,)
+    states: np.ndarray  # (N, n)
+    noise: np.ndarray  # (N-1, q)
+    costates: np.ndarray  # (N, n)
+    outputs: np.ndarray  # (N, m) model outputs E h + b
+    residuals: np.ndarray  # (N, m)
+    cost: float
+    cost_history: list[float]
+    gradient: np.ndarray  # (k,) natural units
+    gradient_norm: float  # inf-norm of the scaled gradient
+    iterations: int
+    smoothings: int
+    smoother_iterations: int
+    converged: bool
+    message: str
+    warnings: list[str] = field(default_factory=list)
+    compile_time: float = 0.0
+    run_time: float = 0.0
+    condition_number: float = float("nan")
+
+    @property
+    def full_names(self) -> tuple[str, ...]:
+        return self.model.full_parameter_names
+
+    def value(self, name: str) -> float:
+        return float(self.theta_full[self.full_names.index(name)])
+
+    def summary(self) -> str:
+        lines = [
+            f"{'converged' if self.converged else 'NOT converged'}: {self.message}",
+            f"cost {self.cost:.6g} after {self.iterations} iterations, {self.smoothings} smoothings "
+            f"({self.smoother_iterations} smoother iterations); compile {self.compile_time:.2f} s, "
+            f"run {self.run_time:.2f} s",
+        ]
+        for name, v, s in zip(self.names, self.estimates, self.stderr):
+            lines.append(f"  {name:>20s} = {v: .6e} +- {s:.2e}")
+        lines += [f"warning: {w}" for w in self.warnings]
+        return "\n".join(lines)
+
+
+def default_typical(model: Model, weights: Weights, theta_full) -> np.ndarray:
+    """Typical size (P,) of a change of each full parameter, for scaling (module docstring)."""
+    p, m = model.p, model.m
+    model_typ = (
+        np.asarray(model.parameter_typical, dtype=float)
+        if model.parameter_typical is not None
+        else np.maximum(np.abs(np.asarray(theta_full[:p])), 1.0) * 1e-2
+    )
+    sigma = 1.0 / np.sqrt(np.asarray(weights.R_inv))
+    return np.concatenate([model_typ, np.full(m, 1e-2), sigma])
+
+
+class ProfiledCost:
+    """``J*(theta)`` and its costate gradient in scaled free variables.
+
+    Each call is one smoothing, warm-started from the best solution seen so far, and one
+    gradient (Eqs. 6 to 8). Counts smoothings and smoother iterations.
+    """
+
+    def __init__(self, model, disc, smoother_options, data, weights, theta_full, free, typical, x0, w):
+        self.model, self.disc, self.opts = model, disc, smoother_options
+        self.data, self.weights = data, weights
+        self.theta_base = np.asarray(theta_full, dtype=float).copy()
+        self.free = np.asarray(free, dtype=int)
+        self.typical = np.asarray(typical, dtype=float)
+        self.smoothings = 0
+        self.smoother_iterations = 0
+        t0 = time.perf_counter()
+        theta_j = jnp.asarray(self.theta_base)
+        # Compiled kernels are kept on the model, keyed by everything that shapes them, so a
+        # second identification of the same kind of problem compiles nothing.
+        key = ("aot", disc, smoother_options, data.N, tuple(x0.shape), tuple(w.shape))
+        if key not in model._cache:
+            smooth_c = smooth.lower(model, disc, smoother_options, theta_j, data, weights, x0, w).compile()
+            sol_shape = smooth_c.out_info
+            grad_c = profiled_gradient.lower(model, disc, theta_j, sol_shape, data, weights).compile()
+            model._cache[key] = (smooth_c, grad_c)
+        self._smooth, self._grad = model._cache[key]
+        self.compile_time = time.perf_counter() - t0
+        sol = self._smooth(theta_j, data, weights, x0, w)
+        self._count(sol)
+        self.best = (self._cost(theta_j, sol), theta_j, sol)
+
+    def _count(self, sol):
+        self.smoothings += 1
+        self.smoother_iterations += int(sol.iterations)
+
+    def _cost(self, theta_j, sol):
+        return float(sol.J + parameter_prior_cost(theta_j, self.weights))
+
+    def theta_full(self, s) -> np.ndarray:
+        theta = self.theta_base.copy()
+        theta[self.free] = np.asarray(s) * self.typical
+        return theta
+
+    def scaled(self, theta_full) -> np.ndarray:
+        return np.asarray(theta_full)[self.free] / self.typical
+
+    def solve(self, s, warm: SmootherSolution | None = None):
+        theta_j = jnp.asarray(self.theta_full(s))
+        start = self.best[2] if warm is None else warm
+        sol = self._smooth(theta_j, self.data, self.weights, start.x0, start.w)
+        self._count(sol)
+        f = self._cost(theta_j, sol)
+        if np.isfinite(f) and f < self.best[0]:
+            self.best = (f, theta_j, sol)
+        return f, theta_j, sol
+
+    def gradient_full(self, theta_j, sol) -> np.ndarray:
+        return np.asarray(self._grad(theta_j, sol, self.data, self.weights))
+
+    def __call__(self, s):
+        f, theta_j, sol = self.solve(s)
+        if not np.isfinite(f):
+            return np.inf, np.zeros(len(self.free))
+        g = self.gradient_full(theta_j, sol)[self.free] * self.typical
+        return f, g
+
+
+def _positive_definite_inverse(Hm):
+    vals, vecs = np.linalg.eigh(0.5 * (Hm + Hm.T))
+    floor = 1e-8 * max(np.max(np.abs(vals)), 1e-300)
+    vals = np.maximum(np.abs(vals), floor)
+    return (vecs / vals) @ vecs.T
+
+
+def identify(
+    model: Model,
+    data: Data,
+    weights: Weights,
+    estimate: Sequence[str],
+    theta_init=None,
+    x0_start=None,
+    w_start=None,
+    options: IdentifyOptions = IdentifyOptions(),
+    typical: dict[str, float] | None = None,
+    progress: Callable[[str, int, float], None] | None = None,
+) -> IdentificationResult:
+    """Identify the parameters named in ``estimate`` (Sec. II, steps 1 to 4).
+
+    Args:
+        model: the model (Eqs. 1, 2).
+        data, weights: the record and the weights of Eq. (3).
+        estimate: names from ``model.full_parameter_names`` to estimate; the rest are held.
+        theta_init: (P,) starting full parameters; default ``weights.theta0``.
+        x0_start, w_start: start of the first smoothing; default the prior mean and zeros.
+        options: see :class:`IdentifyOptions`.
+        typical: override of the typical size of some parameters (name -> value).
+        progress: called as ``progress(stage, iteration, cost)``.
+    """
+    t_start = time.perf_counter()
+    names_all = model.full_parameter_names
+    unknown = [e for e in estimate if e not in names_all]
+    if unknown:
+        raise KeyError(f"unknown parameter(s) {unknown}; the model has {list(names_all)}")
+    if len(set(estimate)) != len(estimate):
+        raise KeyError("a parameter is listed twice in estimate")
+    free = np.array([names_all.index(e) for e in estimate], dtype=int)
+    theta0 = np.asarray(weights.theta0 if theta_init is None else theta_init, dtype=float)
+    typ_all = default_typical(model, weights, theta0)
+    for key, value in (typical or {}).items():
+        typ_all[names_all.index(key)] = float(value)
+    typ = typ_all[free]
+    x0 = jnp.asarray(weights.x0 if x0_start is None else x0_start, dtype=float)
+    w = jnp.zeros((data.N - 1, model.q)) if w_start is None else jnp.asarray(w_start, dtype=float)
+
+    cost = ProfiledCost(model, options.discretization, options.smoother, data, weights, theta0, free, typ, x0, w)
+    s0 = cost.scaled(theta0)
+    f0, theta0_j, sol0 = cost.best
+    g0 = cost.gradient_full(theta0_j, sol0)[free] * typ
+    if progress:
+        progress("start", 0, f0)
+
+    H0 = None
+    if options.initial_hessian == "finite-difference" and len(free):
+        H_fd = finite_difference_hessian(lambda s: cost(s)[1], s0, np.full(len(free), 1e-3), central=False, g0=g0)
+        H0 = _positive_definite_inverse(H_fd)
+        if progress:
+            progress("initial Hessian", 0, f0)
+
+    def on_iteration(it, f, gnorm):
+        if progress:
+            progress("iteration", it, f)
+
+    qn = minimize_bfgs(cost, s0, H0, options.bfgs, callback=on_iteration, f0_g0=(f0, g0))
+    f_opt, theta_opt_j, sol_opt = cost.solve(qn.x)
+    g_opt_full = cost.gradient_full(theta_opt_j, sol_opt)
+    g_scaled = g_opt_full[free] * typ
+
+    warnings: list[str] = []
+    if not bool(sol_opt.converged):
+        warnings.append("the smoother did not reach its tolerance at the optimum")
+    stats = ParameterStatistics(np.full((len(free),) * 2, np.nan), np.full(len(free), np.nan),
+                                np.full((len(free),) * 2, np.nan), float("nan"))
+    if options.uncertainty and len(free):
+        sigma_s = np.sqrt(np.clip(np.diag(qn.H), 1e-16, None))
+        steps = np.clip(options.hessian_step * sigma_s, 1e-8, 1.0)
+
+        def grad_at(s):
+            f, th, sol = cost.solve(s, warm=sol_opt)
+            return cost.gradient_full(th, sol)[free] * typ
+
+        H_unc = finite_difference_hessian(grad_at, qn.x, steps, central=True)
+        stats = parameter_statistics(H_unc, typ, list(estimate))
+        warnings += stats.warnings
+        if progress:
+            progress("uncertainty", qn.iterations, f_opt)
+
+    theta_opt = np.asarray(theta_opt_j)
+    xs = np.asarray(sol_opt.xs)
+    y = np.asarray(
+        jax.vmap(model.outputs_with_errors, in_axes=(0, 0, None, 0))(sol_opt.xs, data.u, theta_opt_j, data.t)
+    )
+    mask = np.asarray(data.mask)
+    nu = np.where(mask, np.asarray(sol_opt.nu), np.nan)
+    total = time.perf_counter() - t_start
+    return IdentificationResult(
+        model=model,
+        names=tuple(estimate),
+        estimates=theta_opt[free],
+        stderr=stats.stderr,
+        correlation=stats.correlation,
+        covariance=stats.covariance,
+        theta_full=theta_opt,
+        initial_theta_full=theta0,
+        time=np.asarray(data.t),
+        states=xs,
+        noise=np.asarray(sol_opt.w),
+        costates=np.asarray(sol_opt.lam),
+        outputs=y,
+        residuals=nu,
+        cost=f_opt,
+        cost_history=qn.f_history,
+        gradient=g_opt_full[free],
+        gradient_norm=float(np.max(np.abs(g_scaled))) if len(free) else 0.0,
+        iterations=qn.iterations,
+        smoothings=cost.smoothings,
+        smoother_iterations=cost.smoother_iterations,
+        converged=bool(qn.converged),
+        message=qn.message,
+        warnings=warnings,
+        compile_time=cost.compile_time,
+        run_time=total - cost.compile_time,
+        condition_number=stats.condition_number,
+    )

@@ -1,0 +1,160 @@
+"""The iterated smoother against dense (batch) solves of the same problems (Appendix A)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from dense import gauss_newton_step, residual_vector
+from models import input_signal, linear_oscillator, pendulum
+
+from smoothid.engine.discretize import Discretization
+from smoothid.engine.problem import make_data, make_weights
+from smoothid.engine.smoother import (
+    SmootherOptions,
+    accessory_solve,
+    linearize,
+    residuals,
+    rollout,
+    smooth,
+    smoothing_cost,
+)
+
+DISC = Discretization(substeps=2)
+
+
+def _linear_problem(N=60, seed=0):
+    model = linear_oscillator()
+    rng = np.random.default_rng(seed)
+    t = np.arange(N) * 0.1
+    z = rng.normal(size=(N, 3))
+    z[::3, 1] = np.nan  # multi-rate: a channel present on every third sample only
+    z[5, :] = np.nan  # a sample with no measurement at all
+    data = make_data(t, input_signal(t), z)
+    weights = make_weights(
+        model, R=[0.1, 0.2, 0.3], Q=[0.5], x0=[0.1, 0.0], P0_inv=np.diag([1.0, 0.0])  # vel(0) unknown
+    )
+    return model, data, weights
+
+
+def test_linear_gaussian_smoother_equals_dense_least_squares_in_one_iteration():
+    model, data, weights = _linear_problem()
+    theta = model.default_full_parameters()
+    x0 = jnp.zeros(2)
+    w = jnp.zeros((data.N - 1, 1))
+    sol = smooth(model, DISC, SmootherOptions(), theta, data, weights, x0, w)
+    # The map is linear, so one Gauss-Newton step of the dense problem is its exact minimiser.
+    dx0, dw = gauss_newton_step(model, DISC, theta, data, weights, x0, w)
+    x0_ref, w_ref = x0 + dx0, w + dw
+    assert int(sol.iterations) == 1 and bool(sol.converged)
+    scale_x0 = np.max(np.abs(x0_ref))
+    assert np.max(np.abs(sol.x0 - x0_ref)) <= 1e-8 * scale_x0
+    assert np.max(np.abs(sol.w - w_ref)) <= 1e-8 * np.max(np.abs(w_ref))
+    xs_ref = rollout(model, DISC, x0_ref, w_ref, theta, data)
+    assert np.max(np.abs(sol.xs - xs_ref)) <= 1e-8 * np.max(np.abs(xs_ref))
+    r = residual_vector(model, DISC, theta, data, weights)
+    J_ref = 0.5 * float(jnp.sum(r(jnp.concatenate([x0_ref, w_ref.ravel()])) ** 2))
+    assert float(sol.J) == pytest.approx(J_ref, rel=1e-12)
+
+
+def test_costates_are_the_gradient_of_the_cost_to_go():
+    """lambda_k (A18) = d/dx_k of the cost of samples k..N-1 with the smoothed noise held."""
+    model, data, weights = _linear_problem(N=30, seed=3)
+    theta = model.default_full_parameters()
+    sol = smooth(model, DISC, SmootherOptions(), theta, data, weights, jnp.zeros(2), jnp.zeros((29, 1)))
+
+    def cost_from(k, xk):
+        sub = jax.tree_util.tree_map(lambda a: a[k:], data)
+        sub = type(data)(t=sub.t, dt=data.dt[k:], u=sub.u, z=sub.z, mask=sub.mask)
+        xs = rollout(model, DISC, xk, sol.w[k:], theta, sub)
+        nu = residuals(model, xs, theta, sub)
+        return 0.5 * jnp.sum(nu * nu * weights.R_inv[None, :])
+
+    for k in (0, 7, 18, 29):
+        lam_ref = jax.grad(lambda x: cost_from(k, x))(sol.xs[k])
+        np.testing.assert_allclose(sol.lam[k], lam_ref, rtol=1e-8, atol=1e-10)
+    # Stationarity in x_0: P0^-1 (x_0 - x0) + lambda_0 = 0 on the observed component.
+    assert abs(float((weights.P0_inv @ (sol.x0 - weights.x0) + sol.lam[0])[0])) < 1e-9
+
+
+def _pendulum_problem(N=50, seed=1):
+    model = pendulum()
+    rng = np.random.default_rng(seed)
+    t = np.arange(N) * 0.1
+    data0 = make_data(t, input_signal(t), np.zeros((N, 2)))
+    theta = model.default_full_parameters()
+    xs = rollout(model, DISC, jnp.array([2.5, 0.0]), jnp.asarray(0.3 * rng.normal(size=(N - 1, 1))), theta, data0)
+    y = jax.vmap(model.outputs_with_errors, in_axes=(0, 0, None, 0))(xs, data0.u, theta, data0.t)
+    z = np.asarray(y) + rng.normal(size=(N, 2)) * [0.05, 0.05]
+    z[::4, 1] = np.nan
+    data = make_data(t, input_signal(t), z)
+    weights = make_weights(model, R=[0.05**2, 0.05**2], Q=[0.3**2], x0=[2.4, 0.0], P0_inv=[1.0, 0.0])
+    return model, data, weights, theta
+
+
+def test_one_nonlinear_iteration_equals_dense_accessory_solve():
+    model, data, weights, theta = _pendulum_problem()
+    x0 = jnp.array([2.0, 0.3])
+    w = 0.1 * jnp.ones((data.N - 1, 1))
+    xs = rollout(model, DISC, x0, w, theta, data)
+    nu = residuals(model, xs, theta, data)
+    A, G, H = linearize(model, DISC, xs, w, theta, data)
+    dx0, w_new, dxs, lam, pred = accessory_solve(A, G, H, nu, x0, w, weights)
+    dx0_ref, dw_ref = gauss_newton_step(model, DISC, theta, data, weights, x0, w)
+    np.testing.assert_allclose(dx0, dx0_ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(w_new - w, dw_ref, rtol=1e-9, atol=1e-11 * np.max(np.abs(dw_ref)))
+    # The predicted decrease is that of the Gauss-Newton model of the dense problem.
+    r = residual_vector(model, DISC, theta, data, weights)
+    v = jnp.concatenate([x0, w.ravel()])
+    Jr = np.asarray(jax.jacfwd(r)(v))
+    step = np.concatenate([dx0_ref, np.asarray(dw_ref).ravel()])
+    assert float(pred) == pytest.approx(0.5 * float(np.sum((Jr @ step) ** 2)), rel=1e-9)
+
+
+def test_smoother_never_increases_the_cost_and_converges_from_a_poor_start():
+    model, data, weights, theta = _pendulum_problem(N=80, seed=4)
+    x0 = jnp.array([-1.0, 2.0])  # far from the truth (2.5, 0)
+    w = jnp.zeros((data.N - 1, 1))
+    J_prev = float(smoothing_cost(x0, w, residuals(model, rollout(model, DISC, x0, w, theta, data), theta, data), weights))
+    for iters in (1, 2, 3, 5, 8):
+        sol = smooth(model, DISC, SmootherOptions(max_iterations=iters), theta, data, weights, x0, w)
+        assert float(sol.J) <= J_prev + 1e-9
+        J_prev = float(sol.J)
+    sol = smooth(model, DISC, SmootherOptions(), theta, data, weights, x0, w)
+    assert bool(sol.converged)
+    # At convergence the dense Gauss-Newton step is nil: a stationary point of J.
+    dx0, dw = gauss_newton_step(model, DISC, theta, data, weights, sol.x0, sol.w)
+    assert np.max(np.abs(dx0)) < 1e-6 and np.max(np.abs(dw)) < 1e-6
+
+
+def test_missing_samples_only_remove_information():
+    """A channel absent everywhere equals the model without that output; gaps equal row removal."""
+    model, data, weights = _linear_problem(N=40, seed=5)
+    theta = model.default_full_parameters()
+    z = np.where(np.asarray(data.mask), np.asarray(data.z), np.nan)
+    z_gap = z.copy()
+    z_gap[:, 2] = np.nan
+    d_gap = make_data(np.asarray(data.t), np.asarray(data.u), z_gap)
+    sol_gap = smooth(model, DISC, SmootherOptions(), theta, d_gap, weights, jnp.zeros(2), jnp.zeros((39, 1)))
+
+    from smoothid.engine.model import Model
+
+    two = Model(
+        states=model.states, inputs=model.inputs, noises=model.noises, outputs=model.outputs[:2],
+        parameters=model.parameters, dynamics=model.dynamics,
+        measurement=lambda x, u, th, t: model.measurement(x, u, th, t)[:2],
+        parameter_defaults=model.parameter_defaults,
+    )
+    d_two = make_data(np.asarray(data.t), np.asarray(data.u), z[:, :2])
+    w_two = make_weights(two, R=[0.1, 0.2], Q=[0.5], x0=[0.1, 0.0], P0_inv=np.diag([1.0, 0.0]))
+    sol_two = smooth(two, DISC, SmootherOptions(), two.default_full_parameters(), d_two, w_two,
+                     jnp.zeros(2), jnp.zeros((39, 1)))
+    np.testing.assert_allclose(sol_gap.xs, sol_two.xs, rtol=1e-12, atol=1e-13)
+    assert float(sol_gap.J) == pytest.approx(float(sol_two.J), rel=1e-13)
+
+    # Whatever value sits under a missing sample, the solution is the same.
+    z_junk = np.where(np.isnan(z), 1e6, z)
+    d_junk = make_data(np.asarray(data.t), np.asarray(data.u), z_junk)
+    d_junk = type(d_junk)(t=d_junk.t, dt=d_junk.dt, u=d_junk.u, z=d_junk.z, mask=data.mask)
+    s1 = smooth(model, DISC, SmootherOptions(), theta, data, weights, jnp.zeros(2), jnp.zeros((39, 1)))
+    s2 = smooth(model, DISC, SmootherOptions(), theta, d_junk, weights, jnp.zeros(2), jnp.zeros((39, 1)))
+    np.testing.assert_allclose(s1.xs, s2.xs, rtol=1e-13, atol=1e-14)
