@@ -63,6 +63,7 @@ class Weights:
         P0_inv: (n, n) prior information of the initial state (may be singular).
         Q: (q, q) covariance of the held process noise (may be singular).
         Q_pinv: (q, q) pseudo-inverse of Q, the weight in J.
+        Q_sqrt: (q, q) symmetric square root of Q (whitens the noise in the smoother).
         R_inv: (m,) inverse output noise variances.
         theta0: (P,) prior mean of the full parameter vector.
         Theta_inv: (P, P) prior information of the parameters (zero: no prior).
@@ -72,6 +73,7 @@ class Weights:
     P0_inv: jax.Array
     Q: jax.Array
     Q_pinv: jax.Array
+    Q_sqrt: jax.Array
     R_inv: jax.Array
     theta0: jax.Array
     Theta_inv: jax.Array
@@ -129,11 +131,16 @@ def make_weights(model, *, R, Q=None, x0=None, P0_inv=None, theta0=None, Theta_i
         raise ValueError("output noise variances R must be positive")
     Qm = square(Q, q, None)
     Qm = 0.5 * (Qm + Qm.T)
+    vals, vecs = np.linalg.eigh(Qm) if q else (np.zeros(0), np.zeros((0, 0)))
+    if q and vals.min() < -1e-12 * max(vals.max(), 1e-300):
+        raise ValueError("process noise covariance Q must be positive semi-definite")
+    Q_sqrt = (vecs * np.sqrt(np.clip(vals, 0.0, None))) @ vecs.T
     return Weights(
         x0=jnp.asarray(np.zeros(n) if x0 is None else np.asarray(x0, dtype=float)),
         P0_inv=jnp.asarray(square(P0_inv, n, None)),
         Q=jnp.asarray(Qm),
         Q_pinv=jnp.asarray(np.linalg.pinv(Qm, hermitian=True) if q else Qm),
+        Q_sqrt=jnp.asarray(Q_sqrt),
         R_inv=jnp.asarray(1.0 / R),
         theta0=jnp.asarray(model.default_full_parameters() if theta0 is None else theta0, dtype=float),
         Theta_inv=jnp.asarray(square(Theta_inv, P, None)),

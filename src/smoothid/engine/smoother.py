@@ -20,10 +20,10 @@ iteration stops when it falls below ``rtol * J + atol``. At that point the costa
 the discrete adjoint equations of the nominal trajectory, which is what the gradient of
 Eqs. (6) to (8) needs (see docs/derivations.md).
 
-Two algebraic choices differ from the printed equations, without changing their value:
-the gain of A11 is computed as ``K = (I + Q G'SG)^-1 Q G'S``, which equals
-``(Q^-1 + G'SG)^-1 G'S`` when Q is invertible and stays defined when it is not; and
-``w_B = (I + Q G'SG)^-1 Q G' y``, the matrix-inversion-lemma form of A12 (ERRATA).
+The noise is whitened inside the recursion (``Gt = G Q^1/2``): the gain of A11 and the
+noise of A12 then need the inverse of ``I + Gt' S Gt`` only, which equals the printed
+``(Q^-1 + G'SG)^-1`` up to the factors ``Q^1/2``, stays defined when Q is singular, and is
+never ill-conditioned; ``w_B`` takes the matrix-inversion-lemma form of A12 (ERRATA).
 The per-sample measurement information ``H' R^-1 H`` and ``H' R^-1 nu`` (A9, A10) is formed
 for all samples at once with vmap; only the time downdate runs in the sequential scan.
 """
@@ -157,61 +157,112 @@ def linearize(model: Model, disc: Discretization, xs, w, theta_full, data: Data)
     return A, G, H
 
 
+def _mm(a, b):
+    """Small matrix product as a broadcast and a sum.
+
+    Inside the sequential scan every XLA operation costs a fixed overhead that dwarfs the
+    arithmetic of a 9 x 9 product; written this way, the products of one time step fuse into
+    a few loop kernels instead of one library call each (docs/benchmarks.md).
+    """
+    if b.ndim == 1:
+        return jnp.sum(a * b[None, :], axis=1)
+    return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
+
+
+def _spd_solve(P, B):
+    """Solve ``P X = B`` for a small symmetric positive definite P (q, q), unrolled Cholesky.
+
+    Used only on ``I + Gt' S Gt``, whose eigenvalues are at least one, so no pivoting is
+    needed and the factorisation cannot break down.
+    """
+    q = P.shape[0]
+    L = [[None] * q for _ in range(q)]
+    for j in range(q):
+        d = P[j, j] - sum(L[j][k] * L[j][k] for k in range(j))
+        L[j][j] = jnp.sqrt(d)
+        for i in range(j + 1, q):
+            L[i][j] = (P[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    Y = [None] * q
+    for i in range(q):
+        Y[i] = (B[i] - sum(L[i][k] * Y[k] for k in range(i))) / L[i][i]
+    X = [None] * q
+    for i in reversed(range(q)):
+        X[i] = (Y[i] - sum(L[k][i] * X[k] for k in range(i + 1, q))) / L[i][i]
+    return jnp.stack(X)
+
+
 def _backward_information_filter(A, G, H, nu, w, weights: Weights):
     """Measurement downdates (A9, A10) and time downdates (A11 to A14).
 
+    The noise is whitened, ``Gt = G Q^1/2``, so that with ``Mt = (I + Gt' S Gt)^-1``
+    the printed quantities are ``(Q^-1 + G'SG)^-1 = Q^1/2 Mt Q^1/2`` (A11),
+    ``K_B = Q^1/2 Kt`` with ``Kt = Mt Gt' S`` and ``w_B = Q^1/2 Mt Gt' y`` (A12). This is
+    algebraically the paper's recursion, stays defined for a singular Q, and only ever
+    inverts a matrix whose eigenvalues are at least one.
+
     Returns ``S (N, n, n)`` and ``y (N, n)`` (the ``S_{k/k}``, ``y_{k/k}`` of the paper, which
-    include the measurement at k), and the gains ``K (N-1, q, n)``, ``w_B (N-1, q)``.
+    include the measurement at k), the whitened gains ``Kt (N-1, q, n)`` and ``wt_B (N-1, q)``.
     """
     HR = H * weights.R_inv[None, :, None]  # R^-1 H, R diagonal
-    info_S = jnp.einsum("kmi,kmj->kij", HR, H)  # A10 increments
+    info_S = jnp.einsum("kmi,kmj->kij", HR, H)  # A10 increments, all samples at once
     info_y = jnp.einsum("kmi,km->ki", HR, nu)  # A9 increments
-    Q = weights.Q
-    q = Q.shape[0]
+    Gt = jnp.einsum("kiq,qr->kir", G, weights.Q_sqrt)
+    Gw = jnp.einsum("kiq,kq->ki", G, w)
+    q = G.shape[2]
+    n = A.shape[1]
     eye_q = jnp.eye(q)
 
     def time_downdate(carry, inp):
         S, y = carry  # S_{k+1/k+1}, y_{k+1/k+1}
-        A_k, G_k, w_k, iS_k, iy_k = inp
-        SG = S @ G_k
-        GSG = G_k.T @ SG
-        M = jnp.linalg.solve(eye_q + Q @ GSG, Q)  # (Q^-1 + G'SG)^-1, defined for singular Q
-        M = 0.5 * (M + M.T)
-        K = M @ SG.T  # A11
-        w_B = M @ (G_k.T @ y)  # A12
-        v = y + SG @ w_k
-        y_pred = A_k.T @ (v - SG @ (M @ (G_k.T @ v)))  # A13
-        S_mid = S - SG @ M @ SG.T
-        S_pred = A_k.T @ S_mid @ A_k  # A14
+        A_k, Gt_k, Gw_k, iS_k, iy_k = inp
+        SGt = _mm(S, Gt_k)
+        P = eye_q + _mm(Gt_k.T, SGt)
+        SGw = _mm(S, Gw_k)
+        rhs = jnp.concatenate([SGt.T, _mm(Gt_k.T, y)[:, None], _mm(SGt.T, Gw_k)[:, None]], axis=1)
+        X = _spd_solve(P, rhs)
+        Kt, wt_B, MtGtSGw = X[:, :n], X[:, n], X[:, n + 1]
+        v = y + SGw  # the bracket of A13
+        y_pred = _mm(A_k.T, v - _mm(SGt, wt_B + MtGtSGw))  # A13
+        S_pred = _mm(_mm(A_k.T, S - _mm(SGt, Kt)), A_k)  # A14
         S_new = S_pred + iS_k
         S_new = 0.5 * (S_new + S_new.T)
         y_new = y_pred + iy_k
-        return (S_new, y_new), (S_new, y_new, K, w_B)
+        return (S_new, y_new), (S_new, y_new, Kt, wt_B)
 
     last = (info_S[-1], info_y[-1])
-    _, (S_head, y_head, K, w_B) = lax.scan(
-        time_downdate, last, (A, G, w, info_S[:-1], info_y[:-1]), reverse=True
+    _, (S_head, y_head, Kt, wt_B) = lax.scan(
+        time_downdate, last, (A, Gt, Gw, info_S[:-1], info_y[:-1]), reverse=True
     )
     S = jnp.concatenate([S_head, last[0][None]], axis=0)
     y = jnp.concatenate([y_head, last[1][None]], axis=0)
-    return S, y, K, w_B
+    return S, y, Kt, wt_B
 
 
-def _forward_smoother(A, G, S, y, K, w_B, x0, w, weights: Weights):
-    """Initial condition (A15), noise and state corrections (A16, A17), costates (A18)."""
+def _forward_smoother(A, G, S, y, Kt, wt_B, x0, w, weights: Weights):
+    """Initial condition (A15), noise and state corrections (A16, A17), costates (A18).
+
+    With the whitened gains, A16 and A17 make ``dx_{k+1} = Phi_k dx_k + c_k`` with
+    ``Phi_k = (I - Gt_k Kt_k) A_k`` and ``c_k = Gt_k (wt_B + Kt_k G_k w_k) - G_k w_k``; both are
+    formed for all samples at once, leaving a matrix-vector product in the scan.
+    """
     lhs = S[0] + weights.P0_inv
     rhs = y[0] + weights.P0_inv @ (weights.x0 - x0)
-    dx0 = jnp.linalg.solve(lhs, rhs)
+    dx0 = jnp.linalg.solve(lhs, rhs)  # A15
+    Gt = jnp.einsum("kiq,qr->kir", G, weights.Q_sqrt)
+    Gw = jnp.einsum("kiq,kq->ki", G, w)
+    KA = jnp.einsum("kqi,kij->kqj", Kt, A)
+    Phi = A - jnp.einsum("kiq,kqj->kij", Gt, KA)
+    c = jnp.einsum("kiq,kq->ki", Gt, wt_B + jnp.einsum("kqi,ki->kq", Kt, Gw)) - Gw
 
     def step(dx, inp):
-        A_k, G_k, K_k, wB_k, w_k = inp
-        Adx = A_k @ dx
-        w_new = wB_k - K_k @ (Adx - G_k @ w_k)  # A16
-        dx_next = Adx + G_k @ (w_new - w_k)  # A17
-        return dx_next, (dx, w_new)
+        Phi_k, c_k = inp
+        dx_next = _mm(Phi_k, dx) + c_k  # A17
+        return dx_next, dx
 
-    dx_last, (dx_head, w_new) = lax.scan(step, dx0, (A, G, K, w_B, w))
+    dx_last, dx_head = lax.scan(step, dx0, (Phi, c))
     dxs = jnp.concatenate([dx_head, dx_last[None]], axis=0)
+    wt_new = wt_B - jnp.einsum("kqj,kj->kq", KA, dx_head) + jnp.einsum("kqi,ki->kq", Kt, Gw)
+    w_new = wt_new @ weights.Q_sqrt  # A16, back from whitened noise (Q^1/2 symmetric)
     lam = jnp.einsum("kij,kj->ki", S, dxs) - y  # A18
     return dx0, w_new, dxs, lam
 
@@ -222,8 +273,8 @@ def accessory_solve(A, G, H, nu, x0, w, weights: Weights):
     Returns ``dx0 (n,)``, ``w_new (N-1, q)``, ``dxs (N, n)``, ``lam (N, n)`` and the
     predicted decrease of J, ``1/2 d' H_GN d`` with ``d = (dx0, w_new - w)``.
     """
-    S, y, K, w_B = _backward_information_filter(A, G, H, nu, w, weights)
-    dx0, w_new, dxs, lam = _forward_smoother(A, G, S, y, K, w_B, x0, w, weights)
+    S, y, Kt, wt_B = _backward_information_filter(A, G, H, nu, w, weights)
+    dx0, w_new, dxs, lam = _forward_smoother(A, G, S, y, Kt, wt_B, x0, w, weights)
     dw = w_new - w
     Hdx = jnp.einsum("kmi,ki->km", H, dxs)
     predicted = 0.5 * (
