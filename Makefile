@@ -20,7 +20,7 @@ demo: $(STAMP)
 	$(BIN)/smoothid demo --out smoothid-out
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -q
+	$(BIN)/python -m pytest -n 2 --dist loadfile -q
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/engine_speed.py

@@ -21,6 +21,7 @@ Choices made here (docs/decisions.md):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -49,6 +50,7 @@ from smoothid.io import Config, FlightRecord, load_config, read_record
 __all__ = ["CheckOptions", "CheckResult", "check", "prepare", "estimate_noise_sigma", "DISPLAY_UNITS"]
 
 DEG = math.pi / 180.0
+METHODS = ("smoothing",)
 
 #: unit kind -> (display unit, factor from SI to display).
 DISPLAY_UNITS = {
@@ -251,6 +253,12 @@ def _noise_floor(channel: str) -> float:
     return NOISE_FLOOR[output_unit_kind(channel)]
 
 
+@functools.lru_cache(maxsize=32)
+def _cached_model(outputs, radars, lever_arm) -> Model:
+    """One model object per configuration, so that its compiled kernels are reused."""
+    return kinematic_model(outputs, radars=dict(radars), airdata_lever_arm=lever_arm)
+
+
 def prepare(record: FlightRecord, config: Config) -> Problem:
     """Model, weights, noise levels and starting point for a record (no computation)."""
     radars = {name: tuple(site.position) for name, site in config.radars.items()}
@@ -266,7 +274,7 @@ def prepare(record: FlightRecord, config: Config) -> Problem:
                 f"parameter '{name}': channel '{channel}' has no data in {record.source} "
                 f"(channels present: {', '.join(INPUT_CHANNELS + outputs)})"
             )
-    model = kinematic_model(outputs, radars=radars, airdata_lever_arm=tuple(config.airdata.lever_arm))
+    model = _cached_model(outputs, tuple(radars.items()), tuple(config.airdata.lever_arm))
     noise, source = {}, {}
     for c in INPUT_CHANNELS + outputs:
         if c in config.noise:
@@ -382,6 +390,7 @@ def check(
     format: str | None = None,  # noqa: A002
     t_from: float | None = None,
     t_to: float | None = None,
+    method: str = "smoothing",
     options: CheckOptions = CheckOptions(),
     progress=None,
 ) -> CheckResult:
@@ -393,12 +402,15 @@ def check(
         config: a :class:`~smoothid.io.Config`, a path to a TOML file, or None (defaults).
         estimate: override of ``[estimate] parameters``: ``"p.bias,phi.scale"`` or a list.
         format, t_from, t_to: passed to :func:`smoothid.io.read_record`.
+        method: the identification method; ``"smoothing"`` is the paper's algorithm.
         options: see :class:`CheckOptions`.
         progress: ``progress(stage, iteration, cost)`` callback.
 
     Raises:
         InputError: bad input (the message names the file, column or key).
     """
+    if method not in METHODS:
+        raise InputError(f"--method: unknown method '{method}' (expected one of {', '.join(METHODS)})")
     if not isinstance(config, Config):
         config = load_config(config)
     config = config.merge_estimate(estimate)

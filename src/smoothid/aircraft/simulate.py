@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from smoothid.files import atomic_write_text
 from smoothid.aircraft.frames import G, body_rates, earth_to_body
 from smoothid.aircraft.kinematic import (
     INPUT_CHANNELS,
@@ -330,7 +329,7 @@ class SimulatedFlight:
         }
         written = {}
         for name, text in paths.items():
-            written[name] = _atomic_write(out / name, text)
+            written[name] = atomic_write_text(out / name, text)
         return written
 
 
@@ -343,22 +342,6 @@ def _toml_float(v: float) -> str:
     if not math.isfinite(v):
         raise ValueError(f"cannot write non-finite value {v} to config.toml")
     return repr(v)
-
-
-def _atomic_write(path: Path, text: str) -> Path:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def _expand_noise(noise: Mapping[str, float], channels: Sequence[str], radars) -> dict:

@@ -1,0 +1,163 @@
+"""The ``smoothid`` command line: parse, call the Python API, print. No logic of its own.
+
+Exit codes: 0 success; 2 bad input (one line on stderr naming the file, column or key); 3 the
+identification did not converge (the outputs and the report are still written).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from smoothid.errors import InputError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Flight-test data consistency checks by nonlinear smoothing identification.",
+)
+err_console = Console(stderr=True)
+console = Console()
+
+
+class Case(str, Enum):
+    vsra = "vsra"
+    north_crossing = "north-crossing"
+
+
+def _fail(message: str, code: int = 2):
+    err_console.print(f"smoothid: error: {message}", markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(code)
+
+
+def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=False):
+    from smoothid.consistency import check
+    from smoothid.report.outputs import write_outputs
+
+    start = time.perf_counter()
+    with Progress(
+        SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
+        console=err_console, transient=True, disable=quiet,
+    ) as bar:
+        task = bar.add_task("reading data", total=None)
+
+        def progress(stage, iteration, cost):
+            bar.update(task, description=f"{stage} {iteration}: cost {cost:.6g}")
+
+        result = check(flight, config, estimate=estimate, format=fmt, t_from=t_from, t_to=t_to,
+                       method=method, progress=progress)
+        bar.update(task, description="writing report")
+        paths = write_outputs(result, out)
+    elapsed = time.perf_counter() - start
+    return result, paths, elapsed
+
+
+def _print_parameters(result, truth: dict | None = None):
+    table = Table(title="Identified measurement errors (Eq. 12: measured = scale * true + bias)")
+    table.add_column("parameter")
+    table.add_column("estimate", justify="right")
+    table.add_column("std. error", justify="right")
+    table.add_column("unit")
+    if truth is not None:
+        table.add_column("true", justify="right")
+        table.add_column("(est - true) / s.e.", justify="right")
+    for row in result.parameters.itertuples():
+        cells = [row.name, f"{row.display_value:.5g}", f"{row.display_stderr:.2g}", row.display_unit]
+        if truth is not None:
+            t_si = truth.get(row.name, 1.0 if row.kind == "scale" else 0.0)
+            factor = row.display_value / row.value if row.value else 1.0
+            cells += [f"{t_si * factor:.5g}", f"{(row.value - t_si) / row.stderr:+.2f}"]
+        table.add_row(*cells)
+    console.print(table)
+
+
+@app.command("check")
+def check_command(
+    flight: str = typer.Argument(..., help="Flight record: CSV, Parquet, MAT, ULog (.ulg), DataFlash (.bin, .px4log)."),
+    config: Optional[str] = typer.Option(None, "--config", "-c", help="TOML configuration."),
+    estimate: Optional[str] = typer.Option(None, "--estimate", "-e", help="Parameters to estimate, e.g. p.bias,phi.scale."),
+    out: Path = typer.Option(Path("smoothid-out"), "--out", "-o", help="Output folder."),
+    fmt: Optional[str] = typer.Option(None, "--format", help="csv, parquet, mat, ulog or dataflash."),
+    t_from: Optional[float] = typer.Option(None, "--from", help="Start of the segment, s."),
+    t_to: Optional[float] = typer.Option(None, "--to", help="End of the segment, s."),
+    method: str = typer.Option("smoothing", "--method", help="smoothing (default)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),
+):
+    """Identify sensor errors, reconstruct the flight path, write parameters.json, smoothed.csv, report.html."""
+    try:
+        result, paths, elapsed = _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet)
+    except InputError as exc:
+        _fail(str(exc))
+    if not quiet:
+        _print_parameters(result)
+        for w in result.warnings:
+            err_console.print(f"warning: {w}", markup=False)
+        console.print(f"outputs in {out} ({elapsed:.1f} s)", markup=False)
+    if not result.converged:
+        err_console.print(f"smoothid: the identification did not converge: {result.engine.message}", markup=False)
+        raise typer.Exit(3)
+
+
+@app.command("simulate")
+def simulate_command(
+    case: Case = typer.Argument(Case.vsra, help="vsra (the paper's Sec. IV manoeuvre) or north-crossing."),
+    out: Path = typer.Option(Path("smoothid-sim"), "--out", "-o", help="Output folder."),
+    seed: int = typer.Option(0, "--seed", help="Noise seed."),
+):
+    """Write flight.csv, config.toml and truth.json of a simulated flight test."""
+    from smoothid.aircraft.simulate import north_crossing_case, vsra_case
+
+    sim = vsra_case(seed=seed) if case is Case.vsra else north_crossing_case(seed=seed)
+    paths = sim.write(out)
+    for p in paths.values():
+        console.print(str(p), markup=False)
+
+
+@app.command("demo")
+def demo_command(
+    out: Path = typer.Option(Path("smoothid-out"), "--out", "-o", help="Output folder."),
+    seed: int = typer.Option(0, "--seed", help="Noise seed of the simulated flight."),
+):
+    """Simulate the paper's VSRA flight, check it, write the report, compare with the truth."""
+    import json
+
+    from smoothid.aircraft.simulate import vsra_case
+
+    sim = vsra_case(seed=seed)
+    case_dir = Path(out) / "case"
+    files = sim.write(case_dir)
+    console.print(f"simulated the VSRA manoeuvre of Sec. IV into {case_dir}", markup=False)
+    try:
+        result, paths, elapsed = _run_check(str(files["flight.csv"]), str(files["config.toml"]), None, out,
+                                            None, None, None, "smoothing")
+    except InputError as exc:  # pragma: no cover - the simulated case is valid input
+        _fail(str(exc))
+    truth = json.loads(Path(files["truth.json"]).read_text())["parameters"]
+    _print_parameters(result, truth)
+    for w in result.warnings:
+        err_console.print(f"warning: {w}", markup=False)
+    console.print(f"report: {paths['report']} ({elapsed:.1f} s)", markup=False)
+    if not result.converged:
+        raise typer.Exit(3)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console-script entry point."""
+    try:
+        app(args=argv, standalone_mode=True)
+    except SystemExit as exc:
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
