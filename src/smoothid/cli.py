@@ -39,9 +39,16 @@ def _fail(message: str, code: int = 2):
     raise typer.Exit(code)
 
 
-def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=False):
-    from smoothid.consistency import check
+def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=False, max_iterations=None):
+    from dataclasses import replace
+
+    from smoothid.consistency import CheckOptions, check
     from smoothid.report.outputs import write_outputs
+
+    options = CheckOptions()
+    if max_iterations is not None:
+        ident = options.identify
+        options = replace(options, identify=replace(ident, bfgs=replace(ident.bfgs, max_iterations=max_iterations)))
 
     start = time.perf_counter()
     with Progress(
@@ -54,7 +61,7 @@ def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=F
             bar.update(task, description=f"{stage} {iteration}: cost {cost:.6g}")
 
         result = check(flight, config, estimate=estimate, format=fmt, t_from=t_from, t_to=t_to,
-                       method=method, progress=progress)
+                       method=method, options=options, progress=progress)
         bar.update(task, description="writing report")
         paths = write_outputs(result, out)
     elapsed = time.perf_counter() - start
@@ -90,11 +97,13 @@ def check_command(
     t_from: Optional[float] = typer.Option(None, "--from", help="Start of the segment, s."),
     t_to: Optional[float] = typer.Option(None, "--to", help="End of the segment, s."),
     method: str = typer.Option("smoothing", "--method", help="smoothing (default)."),
+    max_iterations: Optional[int] = typer.Option(None, "--max-iterations", min=0, help="Quasi-Newton iterations at most."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),
 ):
     """Identify sensor errors, reconstruct the flight path, write parameters.json, smoothed.csv, report.html."""
     try:
-        result, paths, elapsed = _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet)
+        result, paths, elapsed = _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet,
+                                            max_iterations)
     except InputError as exc:
         _fail(str(exc))
     if not quiet:
