@@ -1,0 +1,153 @@
+"""Shared path of the single-rate formats (CSV, Parquet, MATLAB, DataFrame).
+
+A reader supplies flat named columns; this module resolves ``time`` and the channels (direct
+names or ``[channels]`` mappings), converts units, checks time and hands over to ``finish``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+import numpy as np
+import pandas as pd
+
+from smoothid.errors import InputError
+from smoothid.io.channels import INPUTS
+from smoothid.io.config import Config
+from smoothid.io.record import FlightRecord, _fmt_t, finish
+from smoothid.io.units import parse_header, si_factor
+
+
+def _numeric(values, source: str, noun: str, key: str, row_label: Callable[[int], str]) -> np.ndarray:
+    """Float64 copy of a column; a non-numeric cell is an InputError naming it."""
+    if isinstance(values, pd.Series):
+        s = values
+    else:
+        arr = np.asarray(values)
+        if arr.dtype.kind in "fiub":
+            return arr.astype(np.float64, copy=True)
+        s = pd.Series(arr, copy=False)
+    if s.dtype.kind in "fiub":
+        return s.to_numpy(dtype=np.float64, copy=True)
+    if s.dtype.kind in "mM":
+        raise InputError(f"{source}: {noun} '{key}' holds dates/durations (expected numbers)")
+    conv = pd.to_numeric(s, errors="coerce")
+    text = s.astype("string").str.strip()
+    bad = conv.isna() & s.notna() & (text != "") & ~text.str.lower().isin(["nan", "na", "n/a", "null", "none"])
+    if bad.any():
+        i = int(np.flatnonzero(bad.to_numpy())[0])
+        raise InputError(f"{source}: {noun} '{key}', {row_label(i)}: {s.iloc[i]!r} is not a number")
+    return conv.to_numpy(dtype=np.float64, copy=True)
+
+
+def table_to_record(
+    source: str,
+    columns: Mapping[str, object],
+    config: Config,
+    *,
+    t_from: float | None,
+    t_to: float | None,
+    noun: str = "column",
+    owners: Mapping[str, str] | None = None,
+    row_label: Callable[[int], str] = lambda i: f"row {i + 1}",
+    notes: list[str] | None = None,
+    unknown_hint: str = "",
+) -> FlightRecord:
+    """Build a record from flat columns ``key -> 1-D values``.
+
+    ``key`` may carry a unit (``"p [deg/s]"``). ``owners`` maps a key to the source object it
+    belongs to (a matrix ``DATA`` owns ``DATA:1``...); an owner none of whose keys is used is an
+    unknown column.
+    """
+    notes = list(notes or [])
+    owners = dict(owners or {k: k for k in columns})
+    parsed = {k: parse_header(k) for k in columns}
+    by_name: dict[str, str] = {}
+    for k, (name, _unit) in parsed.items():
+        if name in by_name:
+            raise InputError(f"{source}: {noun} '{name}' appears twice")
+        by_name[name] = k
+    known = config.known_channels
+    cfg_name = config.source
+
+    def find(col: str, target: str) -> str:
+        key = by_name.get(col, col if col in columns else None)
+        if key is None:
+            avail = ", ".join(parsed[k][0] for k in list(columns)[:30])
+            raise InputError(
+                f"{source}: {noun} '{col}' (mapped to {target} in [channels] of {cfg_name}) not found "
+                f"(available: {avail})"
+            )
+        return key
+
+    # target channel (or "time") -> (key, unit, sign, scale)
+    plan: dict[str, tuple[str, str | None, int, float]] = {}
+    used: set[str] = set()
+    for target, cm in config.channels.items():
+        key = find(cm.column, target)
+        header_unit = parsed[key][1]
+        unit = cm.unit if cm.unit is not None else header_unit
+        if cm.unit is not None and header_unit is not None and cm.unit != header_unit:
+            notes.append(f"{noun} '{key}': unit {cm.unit} from [channels] used instead of the header's {header_unit}")
+        plan[target] = (key, unit, cm.sign, cm.scale)
+        used.add(key)
+    for key, (name, unit) in parsed.items():
+        if key in used:
+            continue
+        if name == "time" or name in known:
+            if name in plan:
+                raise InputError(
+                    f"{source}: {noun} '{key}' and [channels] {name} ({noun} '{plan[name][0]}') both give "
+                    f"{name} (drop one, or map '{key}' elsewhere)"
+                )
+            plan[name] = (key, unit, 1, 1.0)
+            used.add(key)
+    used_owners = {owners[k] for k in used}
+    for key in columns:
+        if owners[key] not in used_owners:
+            name = parsed[key][0] if owners[key] == key else owners[key]
+            raise InputError(
+                f"{source}: unknown {noun} '{name}' (expected time, a channel ({', '.join(known)}), "
+                f"or a {noun} mapped in [channels]{unknown_hint})"
+            )
+
+    # --- time ----------------------------------------------------------------------------
+    if "time" not in plan:
+        raise InputError(
+            f"{source}: no 'time' {noun} (expected a {noun} 'time' in seconds, or [channels] "
+            f"time = {{ column = ... }})"
+        )
+    key, unit, _sign, scale = plan.pop("time")
+    where = f"{source}: {noun} '{key}'"
+    time = _numeric(columns[key], source, noun, key, row_label) * (scale * si_factor(unit, "time", where))
+    bad = ~np.isfinite(time)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"{source}: time is missing or not finite at {row_label(i)}")
+    steps = np.diff(time)
+    if (steps <= 0).any():
+        i = int(np.flatnonzero(steps <= 0)[0]) + 1
+        raise InputError(
+            f"{source}: time is not strictly increasing at {row_label(i)} "
+            f"({_fmt_t(time[i])} s after {_fmt_t(time[i - 1])} s)"
+        )
+
+    # --- channels ------------------------------------------------------------------------
+    n = time.shape[0]
+    data: dict[str, np.ndarray] = {}
+    for ch, (key, unit, sign, scale) in plan.items():
+        vals = _numeric(columns[key], source, noun, key, row_label)
+        if vals.shape != (n,):
+            raise InputError(f"{source}: {noun} '{key}' has {vals.size} values (expected {n}, one per time)")
+        f = sign * scale * si_factor(unit, ch, f"{source}: {noun} '{key}'")
+        data[ch] = vals * f if f != 1.0 else vals
+    missing = [c for c in INPUTS if c not in data]
+    if missing:
+        many = len(missing) > 1
+        raise InputError(
+            f"{source}: missing required input {noun}{'s' if many else ''} {', '.join(missing)} "
+            f"(inputs p, q, r, ax, ay, az are required, by name or via [channels])"
+        )
+    return finish(
+        source, time, data, config, t_from=t_from, t_to=t_to, auto_segment=False, notes=notes, row_label=row_label
+    )

@@ -1,0 +1,346 @@
+"""The TOML configuration file: pydantic models, loading and one-line error messages.
+
+Every key is optional and unknown keys are rejected. Example::
+
+    [estimate]
+    parameters = ["p.bias", "q.bias", "r.bias", "phi.scale"]
+
+    [noise]              # 1-sigma per sample, SI units
+    p = 3.5e-4
+    h = 0.5
+
+    [radars.R1]          # site position about the local origin, m
+    position = [1200.0, -300.0, 15.0]
+
+    [airdata]
+    lever_arm = [2.1, 0.0, -0.3]        # body axes, m
+
+    [channels]           # source column -> canonical channel
+    p = { column = "PRGX", unit = "deg/s", sign = -1, scale = 1.0 }
+    time = { column = "t_ms", unit = "ms" }
+
+    [segment]            # seconds, in the record's time base
+    from = 120.0
+    to = 300.0
+    auto = true          # autopilot logs: pick the airborne segment if from/to are absent
+
+    [gnss]
+    reference = [52.1, 4.3, 12.0]       # lat deg, lon deg, alt m
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    StrictBool,
+    StrictFloat,
+    StrictStr,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from smoothid.errors import InputError
+from smoothid.io.channels import INPUTS, known_channels, radar_channels
+from smoothid.io.units import check_unit
+
+__all__ = [
+    "Config",
+    "EstimateSection",
+    "RadarSite",
+    "AirdataSection",
+    "ChannelMap",
+    "SegmentSection",
+    "GnssSection",
+    "DEFAULT_ESTIMATE",
+    "check_parameter",
+    "config_from_dict",
+    "load_config",
+]
+
+DEFAULT_ESTIMATE: tuple[str, ...] = tuple(f"{c}.bias" for c in INPUTS)
+_RADAR_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+_PARAM_KINDS = ("bias", "scale")
+_Vec3 = tuple[StrictFloat, StrictFloat, StrictFloat]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class EstimateSection(_Section):
+    """``[estimate]``: which sensor-error parameters to identify."""
+
+    parameters: tuple[StrictStr, ...] = DEFAULT_ESTIMATE
+
+
+class RadarSite(_Section):
+    """``[radars.NAME]``: a tracking-radar site."""
+
+    position: _Vec3  # north, east, up about the local origin, m
+
+
+class AirdataSection(_Section):
+    """``[airdata]``: air-data boom position."""
+
+    lever_arm: _Vec3 = (0.0, 0.0, 0.0)  # body x, y, z, m
+
+
+class ChannelMap(_Section):
+    """One ``[channels]`` entry: canonical = sign * scale * column, after unit conversion."""
+
+    column: StrictStr
+    unit: StrictStr | None = None
+    sign: Literal[1, -1] = 1
+    scale: StrictFloat = 1.0
+
+    @field_validator("scale")
+    @classmethod
+    def _nonzero(cls, v: float) -> float:
+        if v == 0.0:
+            raise ValueError("scale must be non-zero")
+        return v
+
+
+class SegmentSection(_Section):
+    """``[segment]``: time window to analyse (s); ``auto`` enables airborne detection for logs."""
+
+    from_: StrictFloat | None = Field(default=None, alias="from")
+    to: StrictFloat | None = None
+    auto: StrictBool = True
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if self.from_ is not None and self.to is not None and not self.from_ < self.to:
+            raise ValueError(f"[segment] 'from' ({self.from_}) must be less than 'to' ({self.to})")
+        return self
+
+
+class GnssSection(_Section):
+    """``[gnss]``: tangent-plane reference; the first fix when absent."""
+
+    reference: _Vec3 | None = None  # lat deg, lon deg, alt m
+
+    @field_validator("reference")
+    @classmethod
+    def _latlon(cls, v):
+        if v is not None and not (-90.0 <= v[0] <= 90.0 and -180.0 <= v[1] <= 360.0):
+            raise ValueError(f"latitude/longitude out of range: {v[0]}, {v[1]}")
+        return v
+
+
+def _channel_list(names: Iterable[str]) -> str:
+    return ", ".join(names)
+
+
+def check_parameter(name: str, radars: Iterable[str]) -> str | None:
+    """None if ``name`` is ``<channel>.bias`` or ``<channel>.scale``, else the reason."""
+    chan, dot, kind = str(name).rpartition(".")
+    known = known_channels(radars)
+    if not dot or kind not in _PARAM_KINDS:
+        return f"'{name}' is not a parameter (expected '<channel>.bias' or '<channel>.scale')"
+    if chan not in known:
+        return f"'{name}': '{chan}' is not a channel (expected one of {_channel_list(known)})"
+    return None
+
+
+class Config(_Section):
+    """The whole configuration; ``Config()`` is the default (no file)."""
+
+    estimate: EstimateSection = EstimateSection()
+    noise: dict[str, StrictFloat] = Field(default_factory=dict)
+    radars: dict[str, RadarSite] = Field(default_factory=dict)
+    airdata: AirdataSection = AirdataSection()
+    channels: dict[str, ChannelMap] = Field(default_factory=dict)
+    segment: SegmentSection = SegmentSection()
+    gnss: GnssSection = GnssSection()
+
+    _source: str = PrivateAttr(default="<default configuration>")
+
+    @model_validator(mode="after")
+    def _cross_checks(self):
+        for name in self.radars:
+            if not _RADAR_NAME.match(name):
+                raise ValueError(f"[radars.{name}] name must start with a letter and contain only letters, digits, _")
+        known = self.known_channels
+        for key, val in self.noise.items():
+            if key not in known:
+                raise ValueError(f"[noise] key '{key}' is not a channel (expected one of {_channel_list(known)})")
+            if not (val > 0.0 and math.isfinite(val)):
+                raise ValueError(f"[noise] key '{key}': expected a positive number, got {val}")
+        for p in self.estimate.parameters:
+            why = check_parameter(p, self.radars)
+            if why:
+                raise ValueError(f"[estimate] parameters: {why}")
+        if len(set(self.estimate.parameters)) != len(self.estimate.parameters):
+            dup = next(p for p in self.estimate.parameters if self.estimate.parameters.count(p) > 1)
+            raise ValueError(f"[estimate] parameters: '{dup}' is listed twice")
+        for key, cm in self.channels.items():
+            if key != "time" and key not in known:
+                raise ValueError(
+                    f"[channels] key '{key}' is not a channel (expected time or one of {_channel_list(known)})"
+                )
+            if cm.unit is not None:
+                why = check_unit(cm.unit, key)
+                if why:
+                    raise ValueError(f"[channels.{key}] {why}")
+            if key == "time" and cm.sign != 1:
+                raise ValueError("[channels.time] sign must be 1")
+        return self
+
+    @property
+    def source(self) -> str:
+        """The file this configuration came from (for messages)."""
+        return self._source
+
+    @property
+    def radar_channels(self) -> tuple[str, ...]:
+        """``S_range, S_bearing, S_elevation`` per configured radar site."""
+        return radar_channels(self.radars)
+
+    @property
+    def known_channels(self) -> tuple[str, ...]:
+        """Canonical channels plus the configured radar channels."""
+        return known_channels(self.radars)
+
+    def merge_estimate(self, cli: str | Iterable[str] | None) -> "Config":
+        """A copy whose ``[estimate] parameters`` are replaced by a ``--estimate`` value.
+
+        ``cli`` is ``"p.bias,phi.scale"`` or a list of such strings; None or empty keeps the
+        file's list. Raises InputError naming the bad entry.
+        """
+        if cli is None:
+            return self
+        items = [cli] if isinstance(cli, str) else list(cli)
+        names: list[str] = []
+        for item in items:
+            for part in str(item).split(","):
+                part = part.strip()
+                if part and part not in names:
+                    names.append(part)
+        if not names:
+            return self
+        for n in names:
+            why = check_parameter(n, self.radars)
+            if why:
+                raise InputError(f"--estimate: {why}")
+        new = self.model_copy(update={"estimate": EstimateSection(parameters=tuple(names))})
+        new._source = self._source
+        return new
+
+
+# Allowed keys per table, for "unknown key" messages.
+_TOP_KEYS = ("estimate", "noise", "radars", "airdata", "channels", "segment", "gnss")
+_SECTION_KEYS = {
+    "estimate": ("parameters",),
+    "airdata": ("lever_arm",),
+    "segment": ("from", "to", "auto"),
+    "gnss": ("reference",),
+}
+_NAMED_KEYS = {"radars": ("position",), "channels": ("column", "unit", "sign", "scale")}
+_VEC3_KEYS = {
+    "position": "north, east, up in m",
+    "lever_arm": "body x, y, z in m",
+    "reference": "latitude deg, longitude deg, altitude m",
+}
+_TYPE_WORDS = {
+    "float_type": "expected a number",
+    "float_parsing": "expected a number",
+    "finite_number": "expected a finite number",
+    "string_type": "expected a string",
+    "bool_type": "expected true or false",
+    "bool_parsing": "expected true or false",
+    "model_type": "expected a table",
+    "model_attributes_type": "expected a table",
+    "dict_type": "expected a table",
+    "tuple_type": "expected a list",
+    "literal_error": "expected 1 or -1",
+    "missing": "is required",
+}
+
+
+def _where(loc: tuple) -> tuple[str, str | None, tuple[str, ...] | None]:
+    """(place text, key, allowed keys) for a pydantic error location."""
+    loc = tuple(str(x) for x in loc)
+    if not loc:
+        return "", None, None
+    sec = loc[0]
+    if len(loc) == 1:
+        return "", sec, _TOP_KEYS
+    if sec in _NAMED_KEYS:
+        if len(loc) == 2:
+            return f"[{sec}]", loc[1], None
+        tail = f" item {int(loc[3]) + 1}" if len(loc) > 3 and loc[3].isdigit() else ""
+        return f"[{sec}.{loc[1]}]", loc[2] + tail, _NAMED_KEYS[sec]
+    tail = f" item {int(loc[2]) + 1}" if len(loc) > 2 and loc[2].isdigit() else ""
+    return f"[{sec}]", loc[1] + tail, _SECTION_KEYS.get(sec)
+
+
+def _describe(err: Mapping) -> str:
+    """One-line text for the first pydantic error."""
+    typ = err["type"]
+    if typ == "value_error" and "error" in err.get("ctx", {}):
+        msg = str(err["ctx"]["error"])
+        if msg.startswith("["):
+            return msg
+    place, key, allowed = _where(err["loc"])
+    prefix = f"{place} " if place else ""
+    base = key.split(" item ")[0] if key else key
+    wrong_length = typ in ("too_long", "too_short", "tuple_type") or (typ == "missing" and " item " in key)
+    if base in _VEC3_KEYS and wrong_length:
+        return f"{prefix}key '{base}': expected a list of 3 numbers ({_VEC3_KEYS[base]})"
+    if typ == "extra_forbidden":
+        what = "section" if not place else "key"
+        exp = f" (expected one of {', '.join(allowed)})" if allowed else ""
+        return f"{prefix}unknown {what} '{key}'{exp}"
+    if typ == "missing":
+        return f"{prefix}key '{key}' is required"
+    text = _TYPE_WORDS.get(typ)
+    if text is None:
+        text = err["msg"][0].lower() + err["msg"][1:]
+        text = text.replace("value error, ", "")
+    got = err.get("input")
+    shown = f", got {got!r}" if not isinstance(got, (dict, list)) else ""
+    if not key:
+        return f"{prefix}{text}{shown}"
+    quoted = f"'{base}' item {key.split(' item ')[1]}" if " item " in key else f"'{key}'"
+    return f"{prefix}key {quoted}: {text}{shown}"
+
+
+def config_from_dict(data: Mapping, source: str = "<configuration>") -> Config:
+    """Validate a parsed TOML mapping; errors are InputError prefixed with ``source``."""
+    try:
+        cfg = Config.model_validate(dict(data))
+    except ValidationError as exc:
+        errs = exc.errors()
+        more = f" (and {len(errs) - 1} more)" if len(errs) > 1 else ""
+        raise InputError(f"{source}: {_describe(errs[0])}{more}") from None
+    cfg._source = source
+    return cfg
+
+
+def load_config(path: str | Path | None) -> Config:
+    """Read and validate a TOML configuration; None gives the defaults."""
+    if path is None:
+        return Config()
+    src = str(path)
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{src}: configuration file not found")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise InputError(f"{src}: not a UTF-8 text file (expected TOML)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{src}: invalid TOML ({exc})") from None
+    return config_from_dict(data, src)

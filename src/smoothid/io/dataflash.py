@@ -1,0 +1,311 @@
+"""Binary DataFlash logs: ArduPilot ``.bin`` and old PX4 sdlog2 ``.px4log``, via pymavlink.
+
+The preset is chosen from the IMU message's fields (``GyroX``: PX4 sdlog2, ``GyrX``:
+ArduPilot), not from the file name. Units come from the log's FMTU metadata where it has them,
+else from the defaults below. Instance 0 of multi-instance messages (field ``I``) and EKF core
+0 (field ``C``) are used.
+
+PX4 sdlog2 (time: the preceding ``TIME.StartTime``, s since boot):
+    IMU GyroX/Y/Z (rad/s), AccX/Y/Z (m/s^2) -> p q r ax ay az (the grid);
+    ATT Roll/Pitch/Yaw (rad) -> phi theta psi; GPS Lat/Lon/Alt (Fix >= 3) -> x y h,
+    VelN/VelE/VelD -> vn ve vd; SENS BaroAlt -> h_baro; AIRS TrueSpeed -> V.
+ArduPilot (time: ``TimeUS``):
+    IMU GyrX/Y/Z, AccX/Y/Z -> p q r ax ay az (the grid); ATT Roll/Pitch/Yaw (deg) -> phi theta
+    psi; GPS Lat/Lng/Alt (Status >= 3) -> x y h, Spd/GCrs/VZ -> vn ve vd; BARO Alt -> h_baro;
+    ARSP Airspeed -> V; AOA AOA/SSA (deg) -> alpha beta; onboard biases from XKF1 GX/GY/GZ
+    (deg/s) + XKF2 AX/AY/AZ (m/s^2), else NKF1 + NKF2 AZbias, else EKF1 + EKF2 AZ1bias.
+
+``[channels]`` entries add or replace outputs from ``"MESSAGE.Field"`` (raw logged value).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from smoothid.errors import InputError
+from smoothid.io._geo import geodetic_to_local, wrap_2pi
+from smoothid.io._multirate import Stream, assemble, log_mappings, quiet
+from smoothid.io.config import Config
+from smoothid.io.record import FlightRecord
+from smoothid.io.units import _factor
+
+__all__ = ["read_dataflash"]
+
+_HEAD = b"\xa3\x95"
+
+# message -> [(field, default unit)]; the unit is the value's unit after pymavlink's scaling.
+_PX4 = {
+    "IMU": [("GyroX", "rad/s"), ("GyroY", "rad/s"), ("GyroZ", "rad/s"),
+            ("AccX", "m/s^2"), ("AccY", "m/s^2"), ("AccZ", "m/s^2")],
+    "ATT": [("Roll", "rad"), ("Pitch", "rad"), ("Yaw", "rad")],
+    "GPS": [("Fix", ""), ("Lat", "deg"), ("Lon", "deg"), ("Alt", "m"),
+            ("VelN", "m/s"), ("VelE", "m/s"), ("VelD", "m/s")],
+    "SENS": [("BaroAlt", "m")],
+    "AIRS": [("TrueSpeed", "m/s")],
+}
+_AP = {
+    "IMU": [("GyrX", "rad/s"), ("GyrY", "rad/s"), ("GyrZ", "rad/s"),
+            ("AccX", "m/s^2"), ("AccY", "m/s^2"), ("AccZ", "m/s^2")],
+    "ATT": [("Roll", "deg"), ("Pitch", "deg"), ("Yaw", "deg")],
+    "GPS": [("Status", ""), ("Lat", "deg"), ("Lng", "deg"), ("Alt", "m"),
+            ("Spd", "m/s"), ("GCrs", "deg"), ("VZ", "m/s")],
+    "BARO": [("Alt", "m")],
+    "ARSP": [("Airspeed", "m/s")],
+    "AOA": [("AOA", "deg"), ("SSA", "deg")],
+    "XKF1": [("GX", "deg/s"), ("GY", "deg/s"), ("GZ", "deg/s")],
+    "XKF2": [("AX", "m/s^2"), ("AY", "m/s^2"), ("AZ", "m/s^2")],
+    "NKF1": [("GX", "deg/s"), ("GY", "deg/s"), ("GZ", "deg/s")],
+    "NKF2": [("AZbias", "cm/s^2")],
+    "EKF1": [("GX", "deg/s"), ("GY", "deg/s"), ("GZ", "deg/s")],
+    "EKF2": [("AZ1bias", "cm/s^2")],
+}
+_EKF_CORE = ("XKF1", "XKF2", "NKF1", "NKF2")
+_NO_CONVERSION = ("Lat", "Lon", "Lng")  # degrees of latitude/longitude stay degrees
+# preset unit -> SI unit of the channel it feeds
+_TARGET = {"rad/s": "rad/s", "deg/s": "rad/s", "m/s^2": "m/s^2", "cm/s^2": "m/s^2",
+           "rad": "rad", "deg": "rad", "m": "m", "m/s": "m/s"}
+
+
+def _integrity(r) -> tuple[int, int, int, int]:
+    """(messages, skipped bytes, end of last message, file size) from pymavlink's index."""
+    offs, lens = [], []
+    for tid, ol in enumerate(r.offsets):
+        if ol and tid in r.formats:
+            offs.append(np.asarray(ol, dtype=np.int64))
+            lens.append(np.full(len(ol), r.formats[tid].len, dtype=np.int64))
+    if not offs:
+        return 0, 0, 0, r.data_len
+    o = np.concatenate(offs)
+    L = np.concatenate(lens)
+    order = np.argsort(o, kind="stable")
+    o, L = o[order], L[order]
+    gaps = o[1:] - (o[:-1] + L[:-1])
+    skipped = int(np.abs(gaps).sum()) + int(o[0])
+    return int(o.size), skipped, int(o[-1] + L[-1]), int(r.data_len)
+
+
+def _si_factor(r, msg: str, field: str, default: str) -> float:
+    """Factor to SI, from the field's FMTU unit if pint understands it, else the preset default."""
+    target = _TARGET[default]
+    try:
+        fmt = r.formats[r.name_to_id[msg]]
+        u = fmt.get_unit(field) if fmt.units else ""
+    except (KeyError, ValueError):
+        u = ""
+    if u:
+        try:
+            return _factor(u, target)
+        except ValueError:
+            pass  # unknown FMTU spelling: trust the preset
+    return _factor(default, target)
+
+
+def _collect(r, preset: dict, px4: bool, source: str):
+    """Per message: time (s) and one float array per preset field (SI, plus ``raw:<field>``)."""
+    rows: dict[str, list] = {m: [] for m in preset if m in r.name_to_id}
+    types = list(rows) + (["TIME"] if px4 else [])
+    checked: set[str] = set()
+    fields = {m: [f for f, _ in preset[m]] for m in rows}
+    t_now = None
+    before_time = 0
+    skipped_types: dict[str, str] = {}
+    while True:
+        m = r.recv_match(type=types)
+        if m is None:
+            break
+        name = m.get_type()
+        if px4:
+            if name == "TIME":
+                t_now = m.StartTime * 1e-6
+                continue
+            if t_now is None:
+                before_time += 1
+                continue
+            t = t_now
+        else:
+            names = m._fieldnames
+            if "TimeUS" in names:
+                t = m.TimeUS * 1e-6
+            elif "TimeMS" in names:
+                t = m.TimeMS * 1e-3
+            else:
+                continue
+            if "I" in names and m.I != 0:
+                continue
+            if name in _EKF_CORE and "C" in names and m.C != 0:
+                continue
+        if name not in checked:
+            missing = [f for f in fields[name] if f not in m._fieldnames]
+            if missing and name == "IMU":
+                raise InputError(f"{source}: message IMU lacks field(s) {', '.join(missing)}")
+            if missing:  # another firmware's layout: leave that sensor out rather than fail
+                skipped_types[name] = ", ".join(missing)
+                types.remove(name)
+                continue
+            checked.add(name)
+        rows[name].append([t] + [getattr(m, f) for f in fields[name]])
+    out = {}
+    for name, rr in rows.items():
+        if not rr:
+            continue
+        a = np.asarray(rr, dtype=np.float64)
+        d = {"t": a[:, 0]}
+        for k, (f, default) in enumerate(preset[name]):
+            d[f] = d["raw:" + f] = a[:, k + 1]  # raw: as logged, for [channels] mappings
+            if default and f not in _NO_CONVERSION:
+                fac = _si_factor(r, name, f, default)
+                if fac != 1.0:
+                    d[f] = d[f] * fac
+        out[name] = d
+    return out, before_time, skipped_types
+
+
+def _gnss(d: dict, fix_field: str, lon_field: str, config: Config, notes: list[str]) -> list[Stream]:
+    t = d["t"]
+    nofix = d[fix_field] < 3
+    good = ~nofix & (d["Lat"] != 0.0) & np.isfinite(d["Lat"])
+    inv = [("no 3D GNSS fix", nofix)]
+    if not good.any():  # still returned, so that counts show why nothing was used
+        nan = np.full(t.shape, np.nan)
+        return [Stream("x", t, nan, inv), Stream("y", t, nan, inv), Stream("h", t, nan, inv)]
+    ref = config.gnss.reference
+    if ref is None:
+        i0 = int(np.flatnonzero(good)[0])
+        ref = (float(d["Lat"][i0]), float(d[lon_field][i0]), float(d["Alt"][i0]))
+        notes.append(f"GNSS reference = first 3D fix: {ref[0]:.7f} deg, {ref[1]:.7f} deg, {ref[2]:.2f} m")
+    else:
+        notes.append(f"GNSS reference from [gnss]: {ref[0]}, {ref[1]}, {ref[2]}")
+    x, y, h = geodetic_to_local(d["Lat"], d[lon_field], d["Alt"], ref)
+    return [Stream("x", t, x, inv), Stream("y", t, y, inv), Stream("h", t, h, inv)]
+
+
+def _biases(data: dict, notes: list[str]) -> pd.DataFrame | None:
+    for g, a in (("XKF1", "XKF2"), ("NKF1", "NKF2"), ("EKF1", "EKF2")):
+        if g not in data:
+            continue
+        d = data[g]
+        df = pd.DataFrame({"time": d["t"], "p.bias": d["GX"], "q.bias": d["GY"], "r.bias": d["GZ"]})
+        if a in data:
+            da = data[a]
+            acc = {"XKF2": {"ax.bias": "AX", "ay.bias": "AY", "az.bias": "AZ"},
+                   "NKF2": {"az.bias": "AZbias"}, "EKF2": {"az.bias": "AZ1bias"}}[a]
+            adf = pd.DataFrame({"time": da["t"], **{c: da[f] for c, f in acc.items()}})
+            df = pd.merge(df, adf, on="time", how="outer").sort_values("time", kind="stable")
+        notes.append(f"onboard biases from {g}" + (f" and {a}" if a in data else ""))
+        return df.reset_index(drop=True)
+    return None
+
+
+def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, allow_truncated=False) -> FlightRecord:
+    """Read an ArduPilot .bin or PX4 sdlog2 .px4log; see the module docstring and docs/formats/dataflash.md."""
+    from pymavlink import DFReader
+
+    source = str(path)
+    with open(path, "rb") as fh:
+        head = fh.read(2)
+    if head != _HEAD:
+        raise InputError(f"{source}: not a DataFlash/px4log binary log (no 0xA3 0x95 message header at the start)")
+    notes: list[str] = []
+    try:
+        with quiet():
+            r = DFReader.DFReader_binary(str(path), zero_time_base=False)
+    except Exception as exc:
+        raise InputError(f"{source}: corrupt DataFlash log ({type(exc).__name__}: {exc})") from None
+    try:
+        n, skipped, end, size = _integrity(r)
+        damage = []
+        if skipped:
+            damage.append(f"{skipped} unreadable bytes skipped")
+        if end > size:
+            damage.append(f"the last message is cut off at byte {size}")
+        elif end < size:
+            tail = bytes(r.data_map[end:size])
+            if tail.strip(b"\x00\xff"):
+                damage.append(f"{size - end} unreadable bytes at the end")
+        if damage:
+            text = f"DataFlash log is truncated or corrupt ({'; '.join(damage)})"
+            if not allow_truncated:
+                raise InputError(f"{source}: {text}; read it anyway with allow_truncated=True")
+            notes.append(text + f"; read the {n} messages found")
+        if "IMU" not in r.name_to_id:
+            raise InputError(f"{source}: no IMU messages (expected message IMU with gyro and accelerometer fields)")
+        imu_fmt = r.formats[r.name_to_id["IMU"]]
+        if "GyroX" in imu_fmt.columns:
+            px4, preset = True, _PX4
+        elif "GyrX" in imu_fmt.columns:
+            px4, preset = False, _AP
+        else:
+            raise InputError(
+                f"{source}: message IMU has fields {', '.join(imu_fmt.columns)} (expected GyroX.. for PX4 "
+                "sdlog2 or GyrX.. for ArduPilot)"
+            )
+        notes.append("preset " + ("px4-sdlog2" if px4 else "ardupilot") + ": IMU instance 0")
+        mapped = log_mappings(config, source, "DataFlash")
+        preset = {k: list(v) for k, v in preset.items()}
+        for ch, msg, fld, _f in mapped:
+            if msg not in r.name_to_id:
+                raise InputError(f"{source}: [channels] {ch}: message '{msg}' is not in the log")
+            cols = r.formats[r.name_to_id[msg]].columns
+            if fld not in cols:
+                raise InputError(
+                    f"{source}: [channels] {ch}: message {msg} has no field '{fld}' (fields: {', '.join(cols)})"
+                )
+            if all(f != fld for f, _ in preset.setdefault(msg, [])):
+                preset[msg].append((fld, ""))
+        with quiet():
+            data, before_time, skipped_types = _collect(r, preset, px4, source)
+    finally:
+        with contextlib.suppress(Exception):  # BufferError if pymavlink still holds a view
+            r.data_map.close()
+        with contextlib.suppress(Exception):
+            r.filehandle.close()
+    if "IMU" not in data:
+        raise InputError(f"{source}: no IMU samples (the IMU message is declared but never logged)")
+    for name, missing in skipped_types.items():
+        notes.append(f"message {name} ignored: it lacks the preset's field(s) {missing}")
+    if before_time:
+        notes.append(f"{before_time} messages before the first TIME message ignored")
+
+    imu = data["IMU"]
+    gyro = ("GyroX", "GyroY", "GyroZ") if px4 else ("GyrX", "GyrY", "GyrZ")
+    chans = {c: imu[f] for c, f in zip(("p", "q", "r"), gyro)}
+    chans.update({c: imu[f] for c, f in zip(("ax", "ay", "az"), ("AccX", "AccY", "AccZ"))})
+    streams: list[Stream] = []
+    if "ATT" in data:
+        a = data["ATT"]
+        streams += [Stream("phi", a["t"], a["Roll"]), Stream("theta", a["t"], a["Pitch"]),
+                    Stream("psi", a["t"], wrap_2pi(a["Yaw"]))]
+    if "GPS" in data:
+        g = data["GPS"]
+        fix = "Fix" if px4 else "Status"
+        streams += _gnss(g, fix, "Lon" if px4 else "Lng", config, notes)
+        inv = [("no 3D GNSS fix", g[fix] < 3)]
+        if px4:
+            vn, ve, vd = g["VelN"], g["VelE"], g["VelD"]
+        else:
+            vn, ve, vd = g["Spd"] * np.cos(g["GCrs"]), g["Spd"] * np.sin(g["GCrs"]), g["VZ"]
+        streams += [Stream("vn", g["t"], vn, inv), Stream("ve", g["t"], ve, inv), Stream("vd", g["t"], vd, inv)]
+    baro = "SENS" if px4 else "BARO"
+    if baro in data:
+        streams.append(Stream("h_baro", data[baro]["t"], data[baro]["BaroAlt" if px4 else "Alt"]))
+    spd = "AIRS" if px4 else "ARSP"
+    if spd in data:
+        streams.append(Stream("V", data[spd]["t"], data[spd]["TrueSpeed" if px4 else "Airspeed"]))
+        if not px4:
+            notes.append("V from ARSP.Airspeed (the sensor's airspeed, not corrected to true airspeed)")
+    if not px4 and "AOA" in data:
+        streams += [Stream("alpha", data["AOA"]["t"], data["AOA"]["AOA"]),
+                    Stream("beta", data["AOA"]["t"], data["AOA"]["SSA"])]
+    biases = None if px4 else _biases(data, notes)
+    for ch, msg, fld, factor in mapped:
+        if msg not in data:
+            raise InputError(f"{source}: [channels] {ch}: message {msg} is declared but never logged")
+        streams = [s for s in streams if s.channel != ch]
+        streams.append(Stream(ch, data[msg]["t"], data[msg]["raw:" + fld] * factor))
+        notes.append(f"{ch} from {msg}.{fld} ([channels])")
+    return assemble(source, imu["t"], chans, streams, config, t_from=t_from, t_to=t_to, notes=notes,
+                    onboard_biases=biases)

@@ -1,0 +1,309 @@
+"""FlightRecord, the one thing every reader returns, and ``read_record`` which dispatches.
+
+Readers hand their data to :func:`finish`, which applies the segment, checks what every record
+must satisfy and accounts for every sample in ``counts``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from smoothid.errors import InputError
+from smoothid.io.channels import CANONICAL, INPUTS
+from smoothid.io.config import Config
+
+__all__ = [
+    "FlightRecord",
+    "read_record",
+    "FORMATS",
+    "MIN_SAMPLES",
+    "AIRBORNE_HEIGHT",
+    "AIRBORNE_SPEED",
+    "AIRBORNE_MARGIN",
+]
+
+MIN_SAMPLES = 10
+#: Automatic airborne segment (autopilot logs): a sample is "moving" when the height above the
+#: first sample exceeds AIRBORNE_HEIGHT (barometric height if logged, else GNSS) or the GNSS
+#: ground speed exceeds AIRBORNE_SPEED; the segment runs from the first to the last moving
+#: sample, widened by AIRBORNE_MARGIN on each side and clipped to the IMU span.
+AIRBORNE_HEIGHT = 1.0  # m
+AIRBORNE_SPEED = 1.0  # m/s
+AIRBORNE_MARGIN = 5.0  # s
+
+#: format name -> file name endings that select it.
+FORMATS: dict[str, tuple[str, ...]] = {
+    "csv": (".csv", ".txt"),
+    "parquet": (".parquet", ".pq"),
+    "mat": (".mat",),
+    "ulog": (".ulg",),
+    "dataflash": (".bin", ".px4log"),
+}
+_FORMAT_ALIASES = {"bin": "dataflash", "px4log": "dataflash", "ulg": "ulog", "pq": "parquet"}
+
+
+@dataclass(eq=False)
+class FlightRecord:
+    """Flight data on one time grid, in canonical channels and SI units.
+
+    Attributes:
+        source: the file (as given) or ``"<DataFrame>"``.
+        time: (N,) strictly increasing seconds, read-only. For autopilot logs, time since boot.
+        channels: N rows; columns are canonical channels (inputs p q r ax ay az first, then the
+            outputs present, then radar channels), SI units, NaN where a sensor has no sample.
+        counts: per channel ``{"used": int, "dropped": int, "reason": str}``; ``used + dropped``
+            is the number of samples of that channel in the source.
+        onboard_biases: the autopilot's own bias estimates, columns ``time`` and
+            ``<input>.bias`` (SI), at their own times within the segment; None if not logged.
+        notes: what the reader decided (segment, reference point, presets, dropped data).
+    """
+
+    source: str
+    time: np.ndarray
+    channels: pd.DataFrame
+    counts: dict[str, dict]
+    onboard_biases: pd.DataFrame | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return int(self.time.shape[0])
+
+    def __repr__(self) -> str:
+        span = f"{self.time[0]:.3f}-{self.time[-1]:.3f} s" if len(self) else "empty"
+        return (
+            f"FlightRecord(source={self.source!r}, n={len(self)}, time={span}, "
+            f"channels={list(self.channels.columns)}, onboard_biases={self.onboard_biases is not None})"
+        )
+
+    @property
+    def outputs(self) -> tuple[str, ...]:
+        """Channels present other than the six inputs."""
+        return tuple(c for c in self.channels.columns if c not in INPUTS)
+
+    def inputs_array(self) -> np.ndarray:
+        """(N, 6) float64 copy of p q r ax ay az."""
+        return self.channels.loc[:, list(INPUTS)].to_numpy(dtype=np.float64, copy=True)
+
+
+def _fmt_t(t: float) -> str:
+    return f"{t:.3f}".rstrip("0").rstrip(".")
+
+
+def _reason_text(reasons: Mapping[str, int]) -> str:
+    return "; ".join(f"{n} {why}" for why, n in reasons.items() if n)
+
+
+def airborne_segment(time: np.ndarray, data: Mapping[str, np.ndarray]) -> tuple[float, float] | None:
+    """The automatic airborne segment (see AIRBORNE_*), or None if nothing moved."""
+    moving = np.zeros(time.shape, dtype=bool)
+    hb = data.get("h_baro")
+    h = hb if hb is not None and np.isfinite(hb).sum() >= 2 else data.get("h")
+    if h is not None and np.isfinite(h).any():
+        h0 = h[np.isfinite(h)][0]
+        with np.errstate(invalid="ignore"):
+            moving |= (h - h0) > AIRBORNE_HEIGHT
+    vn, ve = data.get("vn"), data.get("ve")
+    if vn is not None and ve is not None:
+        with np.errstate(invalid="ignore"):
+            moving |= np.hypot(vn, ve) > AIRBORNE_SPEED
+    if not moving.any():
+        return None
+    idx = np.flatnonzero(moving)
+    a = max(time[idx[0]] - AIRBORNE_MARGIN, time[0])
+    b = min(time[idx[-1]] + AIRBORNE_MARGIN, time[-1])
+    return float(a), float(b)
+
+
+def finish(
+    source: str,
+    time: np.ndarray,
+    data: Mapping[str, np.ndarray],
+    config: Config,
+    *,
+    t_from: float | None,
+    t_to: float | None,
+    auto_segment: bool,
+    dropped: Mapping[str, Mapping[str, int]] | None = None,
+    onboard_biases: pd.DataFrame | None = None,
+    notes: list[str] | None = None,
+    row_label: Callable[[int], str] = lambda i: f"row {i + 1}",
+    rows: np.ndarray | None = None,
+) -> FlightRecord:
+    """Select the segment, validate and build the record.
+
+    ``data`` maps channel -> (N,) SI values on ``time`` (NaN = no sample); ``dropped`` holds the
+    reader's own per-channel drop reasons; ``rows`` maps each grid index to the source row used
+    in messages (``row_label``).
+    """
+    notes = list(notes or [])
+    dropped = {k: dict(v) for k, v in (dropped or {}).items()}
+    time = np.asarray(time, dtype=np.float64)
+    if rows is None:
+        rows = np.arange(time.shape[0])
+    if time.shape[0] == 0:
+        raise InputError(f"{source}: no samples (expected at least {MIN_SAMPLES})")
+
+    # --- segment -----------------------------------------------------------------------
+    a = t_from if t_from is not None else config.segment.from_
+    b = t_to if t_to is not None else config.segment.to
+    if a is not None or b is not None:
+        if a is not None and b is not None and not a < b:
+            raise InputError(f"{source}: segment start {a} s is not before its end {b} s")
+        lo = time[0] if a is None else float(a)
+        hi = time[-1] if b is None else float(b)
+        seg_text = f"{_fmt_t(lo)}-{_fmt_t(hi)} s"
+        notes.append(f"segment {seg_text} (requested)")
+    elif auto_segment and config.segment.auto:
+        seg = airborne_segment(time, data)
+        if seg is None:
+            lo, hi = time[0], time[-1]
+            seg_text = ""
+            notes.append(
+                "no airborne segment found (height never rose "
+                f"{AIRBORNE_HEIGHT:g} m above the first sample and GNSS speed never exceeded "
+                f"{AIRBORNE_SPEED:g} m/s); using the whole log"
+            )
+        else:
+            lo, hi = seg
+            seg_text = f"{_fmt_t(lo)}-{_fmt_t(hi)} s"
+            notes.append(
+                f"segment {seg_text} (automatic: height > {AIRBORNE_HEIGHT:g} m above the first "
+                f"sample or GNSS speed > {AIRBORNE_SPEED:g} m/s, +-{AIRBORNE_MARGIN:g} s margin)"
+            )
+    else:
+        lo, hi = time[0], time[-1]
+        seg_text = ""
+    keep = (time >= lo) & (time <= hi)
+    n = int(keep.sum())
+    if n < MIN_SAMPLES:
+        where = f" in segment {seg_text}" if seg_text else ""
+        raise InputError(f"{source}: too little data: {n} samples{where} (expected at least {MIN_SAMPLES})")
+
+    # --- inputs ------------------------------------------------------------------------
+    missing = [c for c in INPUTS if c not in data]
+    if missing:
+        raise InputError(
+            f"{source}: missing required input {'channel' if len(missing) == 1 else 'channels'} "
+            f"{', '.join(missing)} (inputs p, q, r, ax, ay, az are required)"
+        )
+    for c in INPUTS:
+        bad = keep & ~np.isfinite(data[c])
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(
+                f"{source}: input '{c}' has no value at {row_label(int(rows[i]))} "
+                f"(t = {_fmt_t(time[i])} s; inputs need a sample at every time)"
+            )
+
+    # --- channels and counts -----------------------------------------------------------
+    order = [c for c in CANONICAL if c in data] + [c for c in config.radar_channels if c in data]
+    order += [c for c in data if c not in order]
+    cols: dict[str, np.ndarray] = {}
+    counts: dict[str, dict] = {}
+    for c in order:
+        v = np.asarray(data[c], dtype=np.float64)
+        finite = np.isfinite(v)
+        reasons = dict(dropped.get(c, {}))
+        outside = int((finite & ~keep).sum())
+        if outside:
+            reasons[f"outside segment {seg_text}"] = outside
+        used = int((finite & keep).sum())
+        counts[c] = {"used": used, "dropped": int(sum(reasons.values())), "reason": _reason_text(reasons)}
+        if used == 0:
+            notes.append(f"channel {c} has no sample in the segment; left out")
+            continue
+        cols[c] = v[keep]
+    for c, reasons in dropped.items():  # channels the reader saw but could not place at all
+        if c not in counts:
+            counts[c] = {"used": 0, "dropped": int(sum(reasons.values())), "reason": _reason_text(reasons)}
+
+    t = time[keep].copy()
+    t.flags.writeable = False
+    frame = pd.DataFrame(cols, columns=list(cols))
+    biases = None
+    if onboard_biases is not None and len(onboard_biases):
+        bt = onboard_biases["time"].to_numpy()
+        biases = onboard_biases.loc[(bt >= lo) & (bt <= hi)].reset_index(drop=True)
+        if not len(biases):
+            notes.append("onboard bias estimates exist but none fall in the segment")
+            biases = None
+        elif len(biases) < len(onboard_biases):
+            notes.append(f"onboard biases: {len(biases)} of {len(onboard_biases)} estimates fall in the segment")
+    return FlightRecord(source=source, time=t, channels=frame, counts=counts, onboard_biases=biases, notes=notes)
+
+
+def _detect_format(path: Path, fmt: str | None) -> str:
+    if fmt is not None:
+        f = _FORMAT_ALIASES.get(fmt.lower(), fmt.lower())
+        if f not in FORMATS:
+            raise InputError(f"{path}: unknown format '{fmt}' (expected one of {', '.join(FORMATS)})")
+        return f
+    name = path.name.lower()
+    for f, endings in FORMATS.items():
+        if name.endswith(endings):
+            return f
+    allowed = ", ".join(e for es in FORMATS.values() for e in es)
+    raise InputError(f"{path}: cannot tell the format from the file name (expected one of {allowed}, or pass a format)")
+
+
+def read_record(
+    source: str | Path | pd.DataFrame,
+    config: Config | None = None,
+    format: str | None = None,  # noqa: A002 - the public name the CLI uses
+    t_from: float | None = None,
+    t_to: float | None = None,
+    *,
+    allow_truncated: bool = False,
+) -> FlightRecord:
+    """Read flight data into a :class:`FlightRecord`.
+
+    Args:
+        source: a file (csv, parquet, mat, ulg, bin, px4log) or a DataFrame laid out like a CSV.
+        config: the configuration (``[channels]``, ``[radars]``, ``[segment]``, ``[gnss]``).
+        format: overrides the choice by file name: csv, parquet, mat, ulog, dataflash.
+        t_from, t_to: segment bounds in s; override ``[segment]``. With neither, autopilot
+            logs get the automatic airborne segment unless ``[segment] auto = false``.
+        allow_truncated: read a truncated or partly corrupt log up to the damage (with a note)
+            instead of raising InputError.
+
+    Raises:
+        InputError: naming the file and the column, variable or message at fault.
+    """
+    config = config if config is not None else Config()
+    if isinstance(source, pd.DataFrame):
+        from smoothid.io.csv import read_dataframe
+
+        return read_dataframe(source, config, t_from=t_from, t_to=t_to)
+    path = Path(source)
+    if not path.exists():
+        raise InputError(f"{source}: file not found")
+    if not path.is_file():
+        raise InputError(f"{source}: not a file")
+    fmt = _detect_format(path, format)
+    if path.stat().st_size == 0:
+        raise InputError(f"{source}: empty file")
+    kw = dict(t_from=t_from, t_to=t_to)
+    if fmt == "csv":
+        from smoothid.io.csv import read_csv
+
+        return read_csv(path, config, **kw)
+    if fmt == "parquet":
+        from smoothid.io.parquet import read_parquet
+
+        return read_parquet(path, config, **kw)
+    if fmt == "mat":
+        from smoothid.io.mat import read_mat
+
+        return read_mat(path, config, **kw)
+    if fmt == "ulog":
+        from smoothid.io.ulog import read_ulog
+
+        return read_ulog(path, config, allow_truncated=allow_truncated, **kw)
+    from smoothid.io.dataflash import read_dataflash
+
+    return read_dataflash(path, config, allow_truncated=allow_truncated, **kw)

@@ -1,0 +1,210 @@
+"""PX4 ULog (.ulg) through pyulog.
+
+Preset (instance 0 of each topic; times are the logged ``timestamp_sample`` where the topic has
+one, else ``timestamp``, in seconds since boot):
+
+=====================================  ==============================================
+sensor_combined gyro_rad[0..2]          p q r (rad/s) -- the IMU, defines the time grid
+sensor_combined accelerometer_m_s2[..]  ax ay az (m/s^2)
+vehicle_attitude q[0..3]                phi theta psi (Euler 3-2-1, psi in [0, 2pi))
+vehicle_gps_position / sensor_gps       x y h about the GNSS reference (3D fixes only),
+                                        vn ve vd from vel_n/e/d_m_s (vel_ned_valid)
+vehicle_local_position x y z            x y h = x, y, -z, only if there is no GNSS fix
+vehicle_air_data baro_alt_meter         h_baro (m, as logged)
+airspeed true_airspeed_m_s              V (airspeed_validated if airspeed is absent)
+estimator_sensor_bias gyro/accel_bias   onboard_biases p.bias ... az.bias
+=====================================  ==============================================
+
+``[channels]`` entries add or replace outputs from ``"topic.field"`` (instance 0).
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from smoothid.errors import InputError
+from smoothid.io._geo import geodetic_to_local, quat_to_euler
+from smoothid.io._multirate import Stream, assemble, log_mappings, quiet
+from smoothid.io.config import Config
+from smoothid.io.record import FlightRecord
+
+__all__ = ["read_ulog"]
+
+_MAGIC = b"ULog\x01\x12\x35"
+_TOPICS = [
+    "sensor_combined",
+    "vehicle_attitude",
+    "vehicle_gps_position",
+    "sensor_gps",
+    "vehicle_local_position",
+    "vehicle_air_data",
+    "airspeed",
+    "airspeed_validated",
+    "estimator_sensor_bias",
+]
+
+
+def _tail_check(path: Path) -> tuple[int, int, int]:
+    """(messages, end of the last complete message, file size) by walking the ULog framing."""
+    size = os.path.getsize(path)
+    n = 0
+    with open(path, "rb") as fh:
+        buf = fh.read()
+    off = 16
+    hdr = struct.Struct("<HB")
+    while off + 3 <= size:
+        msg_size, _ = hdr.unpack_from(buf, off)
+        nxt = off + 3 + msg_size
+        if nxt > size:
+            break
+        off = nxt
+        n += 1
+    return n, off, size
+
+
+def _time(d: dict) -> np.ndarray:
+    ts = d.get("timestamp_sample")
+    if ts is None or not np.any(ts):
+        ts = d["timestamp"]
+    return np.asarray(ts, dtype=np.float64) * 1e-6
+
+
+def read_ulog(path: str | Path, config: Config, *, t_from=None, t_to=None, allow_truncated=False) -> FlightRecord:
+    """Read a PX4 ULog; see the module docstring and docs/formats/ulog.md."""
+    from pyulog import ULog
+
+    source = str(path)
+    path = Path(path)
+    with open(path, "rb") as fh:
+        head = fh.read(16)
+    if len(head) < 16 or head[:7] != _MAGIC:
+        raise InputError(f"{source}: not a ULog file (the file does not start with the ULog signature)")
+    notes: list[str] = []
+    mapped = log_mappings(config, source, "ULog")
+    wanted = _TOPICS + sorted({m for _, m, _, _ in mapped} - set(_TOPICS))
+    try:
+        with quiet():
+            ulog = ULog(str(path), message_name_filter_list=wanted, disable_str_exceptions=True)
+    except Exception as exc:  # pyulog raises ULogException, struct.error, IndexError... on damage
+        raise InputError(f"{source}: corrupt or truncated ULog ({type(exc).__name__}: {exc})") from None
+    n_msgs, end, size = _tail_check(path)
+    damage = []
+    if ulog.file_corruption:
+        damage.append("pyulog found corrupt data")
+    if end < size:
+        damage.append(f"the file ends inside a message at byte {end} of {size}")
+    if damage:
+        text = f"{source}: ULog is truncated or corrupt ({'; '.join(damage)})"
+        if not allow_truncated:
+            raise InputError(text + "; read it anyway with allow_truncated=True")
+        notes.append(text.split(": ", 1)[1] + "; read up to the damage")
+    if ulog.dropouts:
+        lost = sum(d.duration for d in ulog.dropouts)
+        notes.append(f"logger reported {len(ulog.dropouts)} dropouts ({lost} ms in total)")
+
+    topics: dict[str, dict] = {}
+    for d in ulog.data_list:
+        if d.multi_id == 0 and d.name not in topics:
+            topics[d.name] = d.data
+    imu = topics.get("sensor_combined")
+    if imu is None or len(imu["timestamp"]) == 0:
+        raise InputError(f"{source}: no IMU data (expected topic sensor_combined with gyro_rad and accelerometer_m_s2)")
+    imu_t = np.asarray(imu["timestamp"], dtype=np.float64) * 1e-6
+    chans = {}
+    for i, c in enumerate(("p", "q", "r")):
+        chans[c] = np.asarray(imu[f"gyro_rad[{i}]"], dtype=np.float64)
+    for i, c in enumerate(("ax", "ay", "az")):
+        chans[c] = np.asarray(imu[f"accelerometer_m_s2[{i}]"], dtype=np.float64)
+    notes.append("preset px4-ulog: IMU sensor_combined")
+
+    streams: list[Stream] = []
+    att = topics.get("vehicle_attitude")
+    if att is not None and len(att["timestamp"]):
+        t = _time(att)
+        phi, theta, psi = quat_to_euler(att["q[0]"], att["q[1]"], att["q[2]"], att["q[3]"])
+        streams += [Stream("phi", t, phi), Stream("theta", t, theta), Stream("psi", t, psi)]
+
+    gps_name = "vehicle_gps_position" if "vehicle_gps_position" in topics else "sensor_gps"
+    gps = topics.get(gps_name)
+    have_fix = False
+    if gps is not None and len(gps["timestamp"]):
+        t = _time(gps)
+        if "latitude_deg" in gps:
+            lat, lon = np.asarray(gps["latitude_deg"], float), np.asarray(gps["longitude_deg"], float)
+            alt = np.asarray(gps["altitude_msl_m"], float)
+        else:
+            lat, lon = np.asarray(gps["lat"], float) * 1e-7, np.asarray(gps["lon"], float) * 1e-7
+            alt = np.asarray(gps["alt"], float) * 1e-3
+        nofix = np.asarray(gps["fix_type"]) < 3 if "fix_type" in gps else np.zeros(t.shape, bool)
+        good = ~nofix & np.isfinite(lat) & np.isfinite(lon) & np.isfinite(alt)
+        if good.any():
+            have_fix = True
+            ref = config.gnss.reference
+            if ref is None:
+                i0 = int(np.flatnonzero(good)[0])
+                ref = (float(lat[i0]), float(lon[i0]), float(alt[i0]))
+                notes.append(f"GNSS reference = first 3D fix: {ref[0]:.7f} deg, {ref[1]:.7f} deg, {ref[2]:.2f} m")
+            else:
+                notes.append(f"GNSS reference from [gnss]: {ref[0]}, {ref[1]}, {ref[2]}")
+            x, y, h = geodetic_to_local(lat, lon, alt, ref)
+            inv = [("no 3D GNSS fix", nofix)]
+            streams += [Stream("x", t, x, inv), Stream("y", t, y, inv), Stream("h", t, h, inv)]
+        vinv = [("no 3D GNSS fix", nofix)]
+        if "vel_ned_valid" in gps:
+            vinv.append(("GNSS velocity not valid", ~np.asarray(gps["vel_ned_valid"], bool)))
+        for c, f in (("vn", "vel_n_m_s"), ("ve", "vel_e_m_s"), ("vd", "vel_d_m_s")):
+            if f in gps:
+                streams.append(Stream(c, t, np.asarray(gps[f], float), vinv))
+    lpos = topics.get("vehicle_local_position")
+    if not have_fix and lpos is not None and len(lpos["timestamp"]):
+        t = _time(lpos)
+        xy_bad = ~np.asarray(lpos.get("xy_valid", np.ones(t.shape)), bool)
+        z_bad = ~np.asarray(lpos.get("z_valid", np.ones(t.shape)), bool)
+        streams += [
+            Stream("x", t, np.asarray(lpos["x"], float), [("local position not valid", xy_bad)]),
+            Stream("y", t, np.asarray(lpos["y"], float), [("local position not valid", xy_bad)]),
+            Stream("h", t, -np.asarray(lpos["z"], float), [("local height not valid", z_bad)]),
+        ]
+        notes.append("x y h from vehicle_local_position (no GNSS fix): the EKF's estimate, about its origin")
+
+    air = topics.get("vehicle_air_data")
+    if air is not None and len(air["timestamp"]) and "baro_alt_meter" in air:
+        streams.append(Stream("h_baro", _time(air), np.asarray(air["baro_alt_meter"], float)))
+    asp_name = "airspeed" if "airspeed" in topics else "airspeed_validated"
+    asp = topics.get(asp_name)
+    if asp is not None and len(asp["timestamp"]) and "true_airspeed_m_s" in asp:
+        streams.append(Stream("V", _time(asp), np.asarray(asp["true_airspeed_m_s"], float)))
+        notes.append(f"V from {asp_name}.true_airspeed_m_s")
+
+    biases = None
+    esb = topics.get("estimator_sensor_bias")
+    if esb is not None and len(esb["timestamp"]):
+        t = _time(esb)
+        cols: dict[str, np.ndarray] = {"time": t}
+        for kind, names in (("gyro", ("p", "q", "r")), ("accel", ("ax", "ay", "az"))):
+            valid = np.asarray(esb.get(f"{kind}_bias_valid", np.ones(t.shape)), bool)
+            for i, c in enumerate(names):
+                key = f"{kind}_bias[{i}]"
+                if key in esb:
+                    cols[f"{c}.bias"] = np.where(valid, np.asarray(esb[key], float), np.nan)
+        biases = pd.DataFrame(cols)
+        notes.append(f"onboard biases from estimator_sensor_bias ({len(t)} samples)")
+
+    for ch, topic, fld, factor in mapped:
+        d = topics.get(topic)
+        if d is None:
+            raise InputError(f"{source}: [channels] {ch}: topic '{topic}' is not in the log")
+        if fld not in d:
+            raise InputError(
+                f"{source}: [channels] {ch}: topic {topic} has no field '{fld}' "
+                f"(fields: {', '.join(k for k in d if k != 'timestamp')[:300]})"
+            )
+        streams = [s for s in streams if s.channel != ch]
+        streams.append(Stream(ch, _time(d), np.asarray(d[fld], dtype=np.float64) * factor))
+        notes.append(f"{ch} from {topic}.{fld} ([channels])")
+    return assemble(source, imu_t, chans, streams, config, t_from=t_from, t_to=t_to, notes=notes, onboard_biases=biases)
