@@ -96,6 +96,9 @@ class IdentificationResult:
     compile_time: float = 0.0
     run_time: float = 0.0
     condition_number: float = float("nan")
+    passes: int = 0  # backward-forward sweeps (smoother) or filter runs, sensitivities included
+    state_dimension: int = 0  # the largest state dimension solved
+    method: str = "smoothing"
 
     @property
     def full_names(self) -> tuple[str, ...]:
@@ -144,6 +147,7 @@ class ProfiledCost:
         self.typical = np.asarray(typical, dtype=float)
         self.smoothings = 0
         self.smoother_iterations = 0
+        self.passes = 0
         t0 = time.perf_counter()
         theta_j = jnp.asarray(self.theta_base)
         # Compiled kernels are kept on the model, keyed by everything that shapes them, so a
@@ -163,6 +167,8 @@ class ProfiledCost:
     def _count(self, sol):
         self.smoothings += 1
         self.smoother_iterations += int(sol.iterations)
+        # every iteration is one sweep; a converged smoothing adds the sweep that verified it
+        self.passes += int(sol.iterations) + int(bool(sol.converged))
 
     def _cost(self, theta_j, sol):
         return float(sol.J + parameter_prior_cost(theta_j, self.weights))
@@ -321,4 +327,6 @@ def identify(
         compile_time=cost.compile_time,
         run_time=total - cost.compile_time,
         condition_number=stats.condition_number,
+        passes=cost.passes,
+        state_dimension=model.n,
     )
