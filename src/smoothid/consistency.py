@@ -14,6 +14,8 @@ Choices made here (docs/decisions.md):
   RMS of their residuals instead, and the identification is repeated from where it stopped.
 * The initial state is unknown (Eq. 3 with a vanishing ``P0^-1``): a very weak prior about a
   guess from the first samples keeps states that no channel observes defined.
+* ``h_baro.bias`` is estimated whenever barometric height is present together with another
+  height source (GNSS ``h`` or a radar elevation): a barometric datum is arbitrary.
 * Columns of ``smoothed.csv``: ``model.<ch>`` is the model's value of the *true* quantity
   (for inputs: the smoothed rate or specific force, noise removed), ``corrected.<ch>`` is the
   measurement corrected by the identified scale factor and bias, ``(measured - b) / s``.
@@ -63,6 +65,8 @@ DISPLAY_UNITS = {
 SI_UNITS = {"angle": "rad", "angular_rate": "rad/s", "acceleration": "m/s^2", "length": "m", "speed": "m/s"}
 #: Smallest noise standard deviation used, per unit kind (noise-free data stay solvable).
 NOISE_FLOOR = {"angle": 1e-7, "angular_rate": 1e-8, "acceleration": 1e-7, "length": 1e-5, "speed": 1e-6}
+#: Air data below this airspeed are not used: alpha and beta are undefined at rest (m/s).
+AIRDATA_MIN_SPEED = 3.0
 #: Standard deviations of the weak initial-state prior: angles, positions, velocities.
 INITIAL_PRIOR_SIGMA = (1.0,) * 3 + (1e5,) * 3 + (1e3,) * 3
 
@@ -259,13 +263,47 @@ def _cached_model(outputs, radars, lever_arm) -> Model:
     return kinematic_model(outputs, radars=dict(radars), airdata_lever_arm=lever_arm)
 
 
+def _gate_air_data(record: FlightRecord) -> FlightRecord:
+    """Drop air-data samples taken below AIRDATA_MIN_SPEED, where alpha and beta are undefined.
+
+    Returns a new record (the reader's is left as it was) whose counts say what was dropped.
+    """
+    if "V" not in record.channels:
+        return record
+    V = record.channels["V"].to_numpy(dtype=float)
+    slow = np.isfinite(V) & (V < AIRDATA_MIN_SPEED)
+    if not np.any(slow):
+        return record
+    channels = record.channels.copy()
+    counts = {k: dict(v) for k, v in record.counts.items()}
+    for c in ("V", "alpha", "beta"):
+        if c not in channels:
+            continue
+        hit = slow & np.isfinite(channels[c].to_numpy(dtype=float))
+        channels.loc[hit, c] = np.nan
+        n = int(np.count_nonzero(hit))
+        counts[c]["used"] -= n
+        counts[c]["dropped"] += n
+        why = f"{n} at airspeed below {AIRDATA_MIN_SPEED:g} m/s"
+        counts[c]["reason"] = f"{counts[c]['reason']}; {why}" if counts[c].get("reason") else why
+    notes = record.notes + [f"air data below {AIRDATA_MIN_SPEED:g} m/s not used ({int(slow.sum())} samples)"]
+    return replace(record, channels=channels, counts=counts, notes=notes)
+
+
 def prepare(record: FlightRecord, config: Config) -> Problem:
     """Model, weights, noise levels and starting point for a record (no computation)."""
+    record = _gate_air_data(record)
     radars = {name: tuple(site.position) for name, site in config.radars.items()}
     outputs = tuple(c for c in record.outputs if np.any(np.isfinite(record.channels[c].to_numpy(dtype=float))))
     if not outputs:
         raise InputError(f"{record.source}: no output channel has data; nothing to check the inputs against")
     estimate = tuple(config.estimate.parameters)
+    # A barometric altimeter reads height above an arbitrary datum (QNH, field elevation).
+    # When another channel fixes the height, its offset is a nuisance parameter that must be
+    # estimated, or it would be blamed on the accelerometers.
+    height_fixed = any(c in outputs for c in ("h",)) or any(c.endswith("_elevation") for c in outputs)
+    if "h_baro" in outputs and height_fixed and "h_baro.bias" not in estimate:
+        estimate = estimate + ("h_baro.bias",)
     present = set(INPUT_CHANNELS) | set(outputs)
     for name in estimate:
         channel = name.rsplit(".", 1)[0]

@@ -39,6 +39,8 @@ BASE_OUTPUTS = ("phi", "theta", "psi", "V", "alpha", "beta", "x", "y", "h", "vn"
 RADAR_SUFFIXES = ("range", "bearing", "elevation")
 
 _TWO_PI = 2.0 * jnp.pi
+#: Added under square roots (m^2, m^2/s^2) so that derivatives stay finite at rest or at a site.
+_TINY = 1e-12
 _UNIT_KIND = {
     "phi": "angle", "theta": "angle", "psi": "angle", "alpha": "angle", "beta": "angle",
     "V": "speed", "vn": "speed", "ve": "speed", "vd": "speed",
@@ -168,13 +170,13 @@ def kinematic_model(
             # Eq. (18): velocity at the sensor = L v_earth + omega x l, omega noise-free.
             omega = corrected_inputs(u, theta)[:3]
             uvw = body_to_earth(phi, th, psi).T @ vel + jnp.cross(omega, lever)
-            speed = jnp.sqrt(jnp.sum(uvw**2))
+            speed = jnp.sqrt(jnp.sum(uvw**2) + _TINY)
             vals["V"] = speed
             vals["alpha"] = jnp.arctan2(uvw[2], uvw[0])
             vals["beta"] = jnp.arcsin(uvw[1] / speed)
         for s, site in sites.items():
             d = pos - site
-            rng = jnp.sqrt(jnp.sum(d**2))
+            rng = jnp.sqrt(jnp.sum(d**2) + _TINY)
             vals[f"{s}_range"] = rng
             vals[f"{s}_bearing"] = jnp.mod(jnp.arctan2(d[1], d[0]), _TWO_PI)
             vals[f"{s}_elevation"] = jnp.arcsin(d[2] / rng)

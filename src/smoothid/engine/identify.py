@@ -199,6 +199,8 @@ class ProfiledCost:
         if not np.isfinite(f):
             return np.inf, np.zeros(len(self.free))
         g = self.gradient_full(theta_j, sol)[self.free] * self.typical
+        if not np.all(np.isfinite(g)):
+            return np.inf, np.zeros(len(self.free))
         return f, g
 
 
