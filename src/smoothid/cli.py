@@ -39,7 +39,8 @@ def _fail(message: str, code: int = 2):
     raise typer.Exit(code)
 
 
-def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=False, max_iterations=None):
+def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=False, max_iterations=None,
+               allow_truncated=False):
     from dataclasses import replace
 
     from smoothid.consistency import CheckOptions, check
@@ -61,7 +62,7 @@ def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=F
             bar.update(task, description=f"{stage} {iteration}: cost {cost:.6g}")
 
         result = check(flight, config, estimate=estimate, format=fmt, t_from=t_from, t_to=t_to,
-                       method=method, options=options, progress=progress)
+                       method=method, allow_truncated=allow_truncated, options=options, progress=progress)
         bar.update(task, description="writing report")
         paths = write_outputs(result, out)
     elapsed = time.perf_counter() - start
@@ -98,12 +99,13 @@ def check_command(
     t_to: Optional[float] = typer.Option(None, "--to", help="End of the segment, s."),
     method: str = typer.Option("smoothing", "--method", help="smoothing (default)."),
     max_iterations: Optional[int] = typer.Option(None, "--max-iterations", min=0, help="Quasi-Newton iterations at most."),
+    allow_truncated: bool = typer.Option(False, "--allow-truncated", help="Read a damaged log up to the damage."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),
 ):
     """Identify sensor errors, reconstruct the flight path, write parameters.json, smoothed.csv, report.html."""
     try:
         result, paths, elapsed = _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet,
-                                            max_iterations)
+                                            max_iterations, allow_truncated)
     except InputError as exc:
         _fail(str(exc))
     if not quiet:

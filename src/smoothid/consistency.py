@@ -429,6 +429,7 @@ def check(
     t_from: float | None = None,
     t_to: float | None = None,
     method: str = "smoothing",
+    allow_truncated: bool = False,
     options: CheckOptions = CheckOptions(),
     progress=None,
 ) -> CheckResult:
@@ -441,6 +442,7 @@ def check(
         estimate: override of ``[estimate] parameters``: ``"p.bias,phi.scale"`` or a list.
         format, t_from, t_to: passed to :func:`smoothid.io.read_record`.
         method: the identification method; ``"smoothing"`` is the paper's algorithm.
+        allow_truncated: read a damaged autopilot log up to the damage instead of failing.
         options: see :class:`CheckOptions`.
         progress: ``progress(stage, iteration, cost)`` callback.
 
@@ -452,7 +454,7 @@ def check(
     if not isinstance(config, Config):
         config = load_config(config)
     config = config.merge_estimate(estimate)
-    record = read_record(source, config, format=format, t_from=t_from, t_to=t_to)
+    record = read_record(source, config, format=format, t_from=t_from, t_to=t_to, allow_truncated=allow_truncated)
     problem = prepare(record, config)
     opts = options.identify
     res = identify(problem.model, problem.data, problem.weights, list(problem.estimate),
