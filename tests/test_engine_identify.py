@@ -129,3 +129,50 @@ def test_standard_errors_are_honest_in_monte_carlo():
     assert coverage >= 0.85, coverage
     # Normalised errors have unit spread if the standard errors are right (chi-square bounds).
     assert 0.7 < np.sqrt(np.mean(zs**2)) < 1.3
+
+
+def test_profiled_information_equals_the_dense_schur_complement():
+    """One sweep with k right-hand sides = Jt'Jt - Jt'Js (Js'Js)^-1 Js'Jt of the dense problem."""
+    from dense import _sqrt_psd
+
+    from smoothid.engine.information import profiled_information
+    from smoothid.engine.smoother import residuals
+
+    model, data, weights, theta = simulate_pendulum(120, seed=3)
+    weights = make_weights(model, R=SIGMA**2, Q=[Q_SIGMA**2], x0=[0.8, 0.0], P0_inv=[1.0, 0.5],
+                           Theta_inv=np.full(6, 2.0))
+    theta = jnp.asarray(theta)
+    free = (0, 2, 5)  # a in f_c, a scale factor, a bias
+    sol = smooth(model, DISC, SmootherOptions(), theta, data, weights, jnp.array([0.8, 0.0]), jnp.zeros((119, 1)))
+    M = np.asarray(profiled_information(model, DISC, free, theta, sol, data, weights))
+
+    n, q, N = 2, 1, 120
+    sP0 = jnp.asarray(_sqrt_psd(weights.P0_inv))
+    sQ = jnp.asarray(_sqrt_psd(weights.Q_pinv))
+    sR = jnp.sqrt(weights.R_inv)
+    mask = np.asarray(data.mask).ravel()
+
+    def r(v):
+        x0, w, tf = v[:n], v[n : n + (N - 1) * q].reshape(N - 1, q), v[n + (N - 1) * q :]
+        th = theta.at[jnp.asarray(free)].set(tf)
+        nu = residuals(model, rollout(model, DISC, x0, w, th, data), th, data) * sR[None, :]
+        return jnp.concatenate([sP0 @ (x0 - weights.x0), (w @ sQ).ravel(), nu.ravel()[mask]])
+
+    v = jnp.concatenate([sol.x0, sol.w.ravel(), theta[jnp.asarray(free)]])
+    Jr = np.asarray(jax.jacfwd(r)(v))
+    L = Jr.T @ Jr
+    ns = n + (N - 1) * q
+    M_ref = L[ns:, ns:] - L[:ns, ns:].T @ np.linalg.solve(L[:ns, :ns], L[:ns, ns:]) + 2.0 * np.eye(3)
+    np.testing.assert_allclose(M, M_ref, rtol=1e-9)
+
+
+def test_gauss_newton_and_finite_difference_standard_errors_agree():
+    model, data, weights, _ = simulate_pendulum(800, seed=11)
+    est = list(TRUE)
+    gn = identify(model, data, weights, est, options=IdentifyOptions(discretization=DISC))
+    fd = identify(model, data, weights, est, options=IdentifyOptions(discretization=DISC,
+                                                                     uncertainty="finite-difference"))
+    np.testing.assert_allclose(gn.estimates, fd.estimates, rtol=1e-7)
+    # Small residuals: the second-order terms the Gauss-Newton form omits are small.
+    np.testing.assert_allclose(gn.stderr, fd.stderr, rtol=0.05)
+    assert fd.smoothings >= gn.smoothings + 2 * len(est)

@@ -7,15 +7,16 @@
 3. Update the parameters by the quasi-Newton step of Eq. (9), with the inverse Hessian from
    the rank-two update (Appendix B) and a line search (B1).
 4. Repeat until the changes are small; then compute standard errors from an accurate
-   Hessian of the profiled cost (:mod:`smoothid.engine.uncertainty`).
+   Hessian of the profiled cost (:mod:`smoothid.engine.uncertainty`): by default its
+   Gauss-Newton form, computed in one sweep (:mod:`smoothid.engine.information`).
 
 Parameters are optimised in scaled variables ``s = theta / typical`` so that a gyro bias of
 1e-4 rad/s and a scale factor near one are handled alike. The default typical sizes are: the
 model's ``parameter_typical`` for model parameters, 1e-2 for output scale factors and the
-output's noise standard deviation for output biases. With ``initial_hessian =
-"finite-difference"`` (default) the BFGS loop starts from a forward-difference Hessian of
-the exact gradient instead of the identity (Appendix B allows any positive definite start):
-it costs one smoothing per parameter and saves many iterations on badly scaled problems.
+output's noise standard deviation for output biases. By default the BFGS loop starts from
+the inverse of the profiled Gauss-Newton information instead of the identity (Appendix B
+allows any positive definite start): it costs one sweep and saves many iterations on badly
+scaled problems.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import numpy as np
 
 from .discretize import Discretization
 from .gradient import parameter_prior_cost, profiled_gradient
+from .information import profiled_information
 from .model import Model
 from .problem import Data, Weights
 from .quasinewton import BFGSOptions, minimize_bfgs
@@ -47,17 +49,22 @@ class IdentifyOptions:
         discretization: how f_c is discretised (Appendix A, hybrid systems).
         smoother: stopping rules of the iterated smoother.
         bfgs: stopping rules of the quasi-Newton loop.
-        initial_hessian: ``"finite-difference"`` or ``"identity"``.
-        uncertainty: compute standard errors and correlations at the optimum.
-        hessian_step: central-difference step of the uncertainty Hessian, in standard
+        initial_hessian: start of the BFGS inverse Hessian: ``"gauss-newton"`` (the profiled
+            Gauss-Newton information at the start, one sweep), ``"finite-difference"``
+            (forward differences of the exact gradient, one smoothing per parameter) or
+            ``"identity"``.
+        uncertainty: Hessian for the standard errors: ``"gauss-newton"`` (the profiled
+            Fisher information, one sweep), ``"finite-difference"`` (central differences of
+            the exact gradient, two smoothings per parameter) or ``"none"``.
+        hessian_step: central-difference step of the finite-difference Hessian, in standard
             errors estimated from the BFGS inverse Hessian.
     """
 
     discretization: Discretization = Discretization()
     smoother: SmootherOptions = SmootherOptions()
     bfgs: BFGSOptions = BFGSOptions()
-    initial_hessian: Literal["finite-difference", "identity"] = "finite-difference"
-    uncertainty: bool = True
+    initial_hessian: Literal["gauss-newton", "finite-difference", "identity"] = "gauss-newton"
+    uncertainty: Literal["gauss-newton", "finite-difference", "none"] = "gauss-newton"
     hessian_step: float = 0.1
 
 
@@ -159,6 +166,12 @@ class ProfiledCost:
             grad_c = profiled_gradient.lower(model, disc, theta_j, sol_shape, data, weights).compile()
             model._cache[key] = (smooth_c, grad_c)
         self._smooth, self._grad = model._cache[key]
+        info_key = key + ("information", tuple(int(i) for i in self.free))
+        if info_key not in model._cache:
+            model._cache[info_key] = profiled_information.lower(
+                model, disc, info_key[-1], theta_j, smooth_c.out_info, data, weights
+            ).compile()
+        self._info = model._cache[info_key]
         self.compile_time = time.perf_counter() - t0
         sol = self._smooth(theta_j, data, weights, x0, w)
         self._count(sol)
@@ -190,6 +203,12 @@ class ProfiledCost:
         if np.isfinite(f) and f < self.best[0]:
             self.best = (f, theta_j, sol)
         return f, theta_j, sol
+
+    def information_scaled(self, theta_j, sol) -> np.ndarray:
+        """Gauss-Newton Hessian of the profiled cost in the scaled free variables."""
+        self.passes += 1
+        M = np.asarray(self._info(theta_j, sol, self.data, self.weights))
+        return M * np.outer(self.typical, self.typical)
 
     def gradient_full(self, theta_j, sol) -> np.ndarray:
         return np.asarray(self._grad(theta_j, sol, self.data, self.weights))
@@ -262,8 +281,10 @@ def identify(
     if options.initial_hessian == "finite-difference" and len(free):
         H_fd = finite_difference_hessian(lambda s: cost(s)[1], s0, np.full(len(free), 1e-3), central=False, g0=g0)
         H0 = _positive_definite_inverse(H_fd)
-        if progress:
-            progress("initial Hessian", 0, f0)
+    elif options.initial_hessian == "gauss-newton" and len(free):
+        H0 = _positive_definite_inverse(cost.information_scaled(theta0_j, sol0))
+    if progress and H0 is not None:
+        progress("initial Hessian", 0, f0)
 
     def on_iteration(it, f, gnorm):
         if progress:
@@ -279,15 +300,18 @@ def identify(
         warnings.append("the smoother did not reach its tolerance at the optimum")
     stats = ParameterStatistics(np.full((len(free),) * 2, np.nan), np.full(len(free), np.nan),
                                 np.full((len(free),) * 2, np.nan), float("nan"))
-    if options.uncertainty and len(free):
-        sigma_s = np.sqrt(np.clip(np.diag(qn.H), 1e-16, None))
-        steps = np.clip(options.hessian_step * sigma_s, 1e-8, 1.0)
+    if options.uncertainty != "none" and len(free):
+        if options.uncertainty == "finite-difference":
+            sigma_s = np.sqrt(np.clip(np.diag(qn.H), 1e-16, None))
+            steps = np.clip(options.hessian_step * sigma_s, 1e-8, 1.0)
 
-        def grad_at(s):
-            f, th, sol = cost.solve(s, warm=sol_opt)
-            return cost.gradient_full(th, sol)[free] * typ
+            def grad_at(s):
+                f, th, sol = cost.solve(s, warm=sol_opt)
+                return cost.gradient_full(th, sol)[free] * typ
 
-        H_unc = finite_difference_hessian(grad_at, qn.x, steps, central=True)
+            H_unc = finite_difference_hessian(grad_at, qn.x, steps, central=True)
+        else:
+            H_unc = cost.information_scaled(theta_opt_j, sol_opt)
         stats = parameter_statistics(H_unc, typ, list(estimate))
         warnings += stats.warnings
         if progress:
