@@ -1,0 +1,298 @@
+"""Shared parts of the "standard maximum likelihood" comparison methods (Sec. IV, last paragraph).
+
+The paper contrasts its smoothing identification with the standard approach: unknowns are the
+estimated parameters and the initial state, and every iteration runs one nominal filter (or
+simulation) plus one sensitivity filter per unknown, followed by a Gauss-Newton update. This
+module holds what the output-error and filter-error methods have in common:
+
+* the unknown vector ``v = [theta_free (k), x0 (n)]`` and its packing into theta-bar;
+* the scaling ``s = (v - v_start) / typical``. Parameters use
+  :func:`smoothid.engine.identify.default_typical`. The initial state has no units in the
+  generic :class:`~smoothid.engine.model.Model` API, so its typical sizes are its *prior-free
+  natural scale*: ``typical_j = 1 / sqrt(M_jj)`` with ``M`` the data part of the Gauss-Newton
+  information at the start, i.e. the standard error the data alone would give ``x0_j`` if
+  everything else were known (one unit of ``s_j`` changes the cost by about 1/2). A state the
+  data do not see (``M_jj = 0``) falls back to its prior standard deviation
+  ``1 / sqrt(P0_inv_jj)``, else to 1;
+* the Gauss-Newton loop (:func:`gauss_newton`): step ``d = -M^-1 g`` in scaled variables, a
+  backtracking (Armijo) line search on the exact cost, and the stopping rule of the smoothing
+  method's BFGS loop (:class:`~smoothid.engine.quasinewton.BFGSOptions`): the expected further
+  decrease ``1/2 g' M^-1 g < decrement_tol``, or ``|g|_inf < gtol`` (scaled), or
+  ``max_iterations`` reached (not converged);
+* the marginal parameter covariance: the parameter block of ``M^-1`` over all unknowns, i.e. the
+  inverse of the Schur complement ``M_pp - M_px M_xx^-1 M_xp`` (the initial state marginalised),
+  handed to :func:`smoothid.engine.uncertainty.parameter_statistics` for standard errors,
+  correlations and warnings;
+* the assembly of :class:`~smoothid.engine.identify.IdentificationResult`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from smoothid.engine.identify import IdentificationResult, default_typical
+from smoothid.engine.model import wrap_angle
+from smoothid.engine.quasinewton import BFGSOptions
+from smoothid.engine.uncertainty import ParameterStatistics, parameter_statistics
+
+__all__ = [
+    "Unknowns",
+    "GaussNewtonResult",
+    "gauss_newton",
+    "setup_unknowns",
+    "initial_state_typical",
+    "marginal_statistics",
+    "compiled",
+    "build_result",
+]
+
+
+@dataclass
+class Unknowns:
+    """The unknowns of the ML problem: free parameters then the whole initial state."""
+
+    names: tuple[str, ...]  # estimated parameter names (k,)
+    free: np.ndarray  # (k,) indices into theta-bar
+    theta_base: np.ndarray  # (P,) starting theta-bar (held entries stay at these values)
+    v0: np.ndarray  # (k + n,) starting unknowns
+    typical_parameters: np.ndarray  # (k,)
+
+    @property
+    def k(self) -> int:
+        return int(self.free.size)
+
+    def theta_full(self, v) -> np.ndarray:
+        theta = self.theta_base.copy()
+        theta[self.free] = np.asarray(v)[: self.k]
+        return theta
+
+
+def setup_unknowns(problem) -> Unknowns:
+    """Unknowns of ``problem`` (see :func:`smoothid.consistency.prepare`): the parameters named in
+    ``problem.estimate``, starting at ``weights.theta0``, and ``x0`` starting at ``x0_guess``."""
+    model, weights = problem.model, problem.weights
+    names_all = model.full_parameter_names
+    estimate = tuple(problem.estimate)
+    unknown = [e for e in estimate if e not in names_all]
+    if unknown:
+        raise KeyError(f"unknown parameter(s) {unknown}; the model has {list(names_all)}")
+    if len(set(estimate)) != len(estimate):
+        raise KeyError("a parameter is listed twice in estimate")
+    free = np.array([names_all.index(e) for e in estimate], dtype=int)
+    theta0 = np.asarray(weights.theta0, dtype=float).copy()
+    x0_guess = getattr(problem, "x0_guess", None)
+    x0 = np.asarray(weights.x0 if x0_guess is None else x0_guess, dtype=float)
+    typ = default_typical(model, weights, theta0)[free]
+    return Unknowns(estimate, free, theta0, np.concatenate([theta0[free], x0]), typ)
+
+
+def initial_state_typical(M_data_xx, P0_inv) -> np.ndarray:
+    """Prior-free natural scale of the initial state (module docstring): ``1/sqrt(M_jj)``."""
+    d = np.diag(np.asarray(M_data_xx, dtype=float))
+    p = np.diag(np.asarray(P0_inv, dtype=float))
+    out = np.ones_like(d)
+    out = np.where(p > 0, 1.0 / np.sqrt(np.where(p > 0, p, 1.0)), out)
+    out = np.where(d > 0, 1.0 / np.sqrt(np.where(d > 0, d, 1.0)), out)
+    return out
+
+
+def compiled(model, key, fn, *args):
+    """``jax.jit(fn)`` lowered and compiled for ``args``, cached on the model under ``key``.
+
+    Returns ``(executable, seconds spent compiling)`` (0 when it came from the cache).
+    """
+    t0 = time.perf_counter()
+    if key not in model._cache:
+        model._cache[key] = jax.jit(fn).lower(*args).compile()
+    return model._cache[key], time.perf_counter() - t0
+
+
+@dataclass
+class GaussNewtonResult:
+    v: np.ndarray
+    f: float
+    g: np.ndarray  # natural units, at v
+    M: np.ndarray  # natural units, at v
+    aux: object  # whatever the last sensitivity evaluation returned besides f, g, M
+    iterations: int
+    converged: bool
+    message: str
+    cost_history: list = field(default_factory=list)
+    cost_runs: int = 0  # nominal-only evaluations (line-search trials)
+    sensitivity_runs: int = 0  # nominal + sensitivity evaluations
+
+
+def _solve_spd(Ms, gs):
+    """``Ms^-1 gs`` for the (scaled) information matrix; eigen-floored if not positive definite."""
+    try:
+        L = np.linalg.cholesky(Ms)
+        return np.linalg.solve(L.T, np.linalg.solve(L, gs))
+    except np.linalg.LinAlgError:
+        vals, vecs = np.linalg.eigh(0.5 * (Ms + Ms.T))
+        floor = 1e-12 * max(np.max(np.abs(vals)), 1e-300)
+        return vecs @ ((vecs.T @ gs) / np.maximum(vals, floor))
+
+
+def gauss_newton(
+    cost: Callable[[np.ndarray], float],
+    sensitivities: Callable[[np.ndarray], tuple],
+    v0,
+    typical,
+    options: BFGSOptions,
+    first=None,
+    callback: Callable[[int, float], None] | None = None,
+) -> GaussNewtonResult:
+    """Gauss-Newton (Fisher scoring) with a backtracking line search on the exact cost.
+
+    Args:
+        cost: ``v -> J`` (one nominal filter or simulation run); non-finite means rejected.
+        sensitivities: ``v -> (J, g, M, aux)`` with the exact gradient ``g`` and the
+            Gauss-Newton information ``M`` in natural units (one nominal plus one sensitivity
+            run per unknown).
+        v0: (K,) start; typical: (K,) scaling, ``v = v0 + typical * s``.
+        options: the stopping rules of the BFGS loop (decrement_tol, gtol, max_iterations,
+            c1 for the Armijo test, max_line_search halvings).
+        first: ``sensitivities(v0)`` if the caller already evaluated it (still counted here).
+        callback: ``callback(iteration, J)`` after every accepted step.
+
+    Iteration: ``d_s = -M_s^-1 g_s`` with ``g_s = typical * g`` and ``M_s = M * typical
+    typical'``; the step ``alpha d`` takes the first ``alpha = 1, 1/2, 1/4, ...`` with
+    ``J(v + alpha d) <= J(v) + c1 alpha g'd`` (at most ``max_line_search`` halvings).
+    """
+    typ = np.asarray(typical, dtype=float)
+    v = np.asarray(v0, dtype=float).copy()
+    n_cost, n_sens = 0, 0
+    if first is None:
+        first = sensitivities(v)
+    n_sens += 1  # the evaluation at v0, here or by the caller
+    f, g, M, aux = first
+    f = float(f)
+    history = [f]
+    message = "maximum number of iterations reached"
+    converged = False
+    it = 0
+    while True:
+        gs = g * typ
+        Ms = M * np.outer(typ, typ)
+        ds = -_solve_spd(Ms, gs)
+        decrement = -0.5 * float(gs @ ds)
+        if decrement < options.decrement_tol:
+            converged, message = True, "expected further decrease of the cost below decrement_tol"
+            break
+        if float(np.max(np.abs(gs))) < options.gtol:
+            converged, message = True, "gradient norm below gtol"
+            break
+        if it >= options.max_iterations:
+            converged, message = False, f"maximum number of iterations ({options.max_iterations}) reached"
+            break
+        d = ds * typ
+        slope = float(gs @ ds)  # = g'd < 0
+        alpha, accepted = 1.0, False
+        for _ in range(options.max_line_search + 1):
+            f_t = float(cost(v + alpha * d))
+            n_cost += 1
+            if np.isfinite(f_t) and f_t <= f + options.c1 * alpha * slope:
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            message = "line search could not decrease the cost (at the limit of precision)"
+            converged = decrement <= 1e3 * options.decrement_tol
+            break
+        v = v + alpha * d
+        f, g, M, aux = sensitivities(v)
+        n_sens += 1
+        f = float(f)
+        it += 1
+        history.append(f)
+        if callback is not None:
+            callback(it, f)
+    return GaussNewtonResult(v, f, np.asarray(g), np.asarray(M), aux, it, converged, message, history,
+                             n_cost, n_sens)
+
+
+def marginal_statistics(M, typical, k, names) -> ParameterStatistics:
+    """Standard errors of the first ``k`` unknowns from ``M^-1`` (the rest marginalised).
+
+    ``M`` (K, K) is the information over all unknowns in natural units; the Schur complement
+    on the parameter block is formed in scaled variables and passed, with the parameters'
+    typical sizes, to :func:`parameter_statistics`, whose inverse is the parameter block of
+    ``M^-1``.
+    """
+    typ = np.asarray(typical, dtype=float)
+    Ms = np.asarray(M) * np.outer(typ, typ)
+    Ms = 0.5 * (Ms + Ms.T)
+    if k == 0:
+        return parameter_statistics(np.zeros((0, 0)), np.zeros(0), [])
+    App, Apx, Axx = Ms[:k, :k], Ms[:k, k:], Ms[k:, k:]
+    if Axx.size:
+        try:
+            X = np.linalg.solve(Axx, Apx.T)
+        except np.linalg.LinAlgError:
+            X = np.linalg.pinv(Axx, hermitian=True) @ Apx.T
+        S = App - Apx @ X
+    else:
+        S = App
+    return parameter_statistics(0.5 * (S + S.T), typ[:k], list(names))
+
+
+def build_result(problem, unknowns: Unknowns, gn: GaussNewtonResult, typical, states, *, method, uncertainty,
+                 compile_time, t_start, warnings=()) -> IdentificationResult:
+    """Fill :class:`IdentificationResult` from the Gauss-Newton outcome and the state history."""
+    model, data = problem.model, problem.data
+    k = unknowns.k
+    theta_opt = unknowns.theta_full(gn.v)
+    n = model.n
+    if uncertainty and k:
+        stats = marginal_statistics(gn.M, typical, k, unknowns.names)
+    else:
+        stats = ParameterStatistics(np.full((k, k), np.nan), np.full(k, np.nan), np.full((k, k), np.nan),
+                                    float("nan"))
+    xs = np.asarray(states, dtype=float)
+    theta_j = jnp.asarray(theta_opt)
+    y = np.asarray(jax.vmap(model.outputs_with_errors, in_axes=(0, 0, None, 0))(jnp.asarray(xs), data.u, theta_j,
+                                                                              data.t))
+    nu = np.asarray(data.z) - y
+    nu = np.where(np.asarray(model.angle_mask)[None, :], np.asarray(wrap_angle(jnp.asarray(nu))), nu)
+    nu = np.where(np.asarray(data.mask), nu, np.nan)
+    gs = gn.g * np.asarray(typical)
+    K = k + n
+    total = time.perf_counter() - t_start
+    return IdentificationResult(
+        model=model,
+        names=tuple(unknowns.names),
+        estimates=theta_opt[unknowns.free],
+        stderr=stats.stderr,
+        correlation=stats.correlation,
+        covariance=stats.covariance,
+        theta_full=theta_opt,
+        initial_theta_full=unknowns.theta_base.copy(),
+        time=np.asarray(data.t),
+        states=xs,
+        noise=np.zeros((data.N - 1, model.q)),
+        costates=np.zeros((data.N, n)),
+        outputs=y,
+        residuals=nu,
+        cost=float(gn.f),
+        cost_history=[float(c) for c in gn.cost_history],
+        gradient=np.asarray(gn.g[:k]),
+        gradient_norm=float(np.max(np.abs(gs))) if gs.size else 0.0,
+        iterations=int(gn.iterations),
+        smoothings=int(gn.cost_runs + gn.sensitivity_runs),
+        smoother_iterations=0,
+        converged=bool(gn.converged),
+        message=gn.message,
+        warnings=list(warnings) + list(stats.warnings),
+        compile_time=float(compile_time),
+        run_time=float(total - compile_time),
+        condition_number=float(stats.condition_number),
+        passes=int(gn.cost_runs + gn.sensitivity_runs * (1 + K)),
+        state_dimension=n,
+        method=method,
+    )
