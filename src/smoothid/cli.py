@@ -97,7 +97,9 @@ def check_command(
     fmt: Optional[str] = typer.Option(None, "--format", help="csv, parquet, mat, ulog or dataflash."),
     t_from: Optional[float] = typer.Option(None, "--from", help="Start of the segment, s."),
     t_to: Optional[float] = typer.Option(None, "--to", help="End of the segment, s."),
-    method: str = typer.Option("smoothing", "--method", help="smoothing (default)."),
+    method: str = typer.Option(
+        "smoothing", "--method", help="smoothing (default), augmented, smack, filter-error or output-error."
+    ),
     max_iterations: Optional[int] = typer.Option(None, "--max-iterations", min=0, help="Quasi-Newton iterations at most."),
     allow_truncated: bool = typer.Option(False, "--allow-truncated", help="Read a damaged log up to the damage."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),

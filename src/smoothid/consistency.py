@@ -42,17 +42,17 @@ from smoothid.aircraft.kinematic import (
     output_unit_kind,
 )
 from smoothid.engine.discretize import Discretization
-from smoothid.engine.identify import IdentificationResult, IdentifyOptions, identify
+from smoothid.engine.identify import IdentificationResult, IdentifyOptions
 from smoothid.engine.model import Model
 from smoothid.engine.problem import make_data, make_weights
 from smoothid.engine.smoother import rollout
 from smoothid.errors import InputError
 from smoothid.io import Config, FlightRecord, load_config, read_record
+from smoothid.methods import METHODS, run_method
 
 __all__ = ["CheckOptions", "CheckResult", "check", "prepare", "estimate_noise_sigma", "DISPLAY_UNITS"]
 
 DEG = math.pi / 180.0
-METHODS = ("smoothing",)
 
 #: unit kind -> (display unit, factor from SI to display).
 DISPLAY_UNITS = {
@@ -441,7 +441,8 @@ def check(
         config: a :class:`~smoothid.io.Config`, a path to a TOML file, or None (defaults).
         estimate: override of ``[estimate] parameters``: ``"p.bias,phi.scale"`` or a list.
         format, t_from, t_to: passed to :func:`smoothid.io.read_record`.
-        method: the identification method; ``"smoothing"`` is the paper's algorithm.
+        method: ``"smoothing"`` (the paper's algorithm) or a comparison, see
+            :mod:`smoothid.methods`.
         allow_truncated: read a damaged autopilot log up to the damage instead of failing.
         options: see :class:`CheckOptions`.
         progress: ``progress(stage, iteration, cost)`` callback.
@@ -457,8 +458,7 @@ def check(
     record = read_record(source, config, format=format, t_from=t_from, t_to=t_to, allow_truncated=allow_truncated)
     problem = prepare(record, config)
     opts = options.identify
-    res = identify(problem.model, problem.data, problem.weights, list(problem.estimate),
-                   x0_start=problem.x0_guess, options=opts, progress=progress)
+    res = run_method(method, problem, opts, progress)
     relaxations = 0
     estimated_outputs = [c for c in problem.outputs if problem.noise_source[c] == "estimated"]
     if options.relax_noise and estimated_outputs:
@@ -472,13 +472,10 @@ def check(
         problem.weights = replace(
             problem.weights, R_inv=jnp.asarray([1.0 / problem.noise[c] ** 2 for c in problem.outputs])
         )
-        compile_time = res.compile_time
-        previous_run = res.run_time
-        res = identify(problem.model, problem.data, problem.weights, list(problem.estimate),
-                       theta_init=res.theta_full, x0_start=res.states[0], w_start=res.noise,
-                       options=opts, progress=progress)
-        res.compile_time += compile_time
-        res.run_time += previous_run
+        first = res
+        res = run_method(method, problem, opts, progress, warm=first)
+        res.compile_time += first.compile_time
+        res.run_time += first.run_time
         relaxations = 1
     warnings = list(res.warnings)
     if not res.converged:
@@ -499,5 +496,6 @@ def check(
         correlation=pd.DataFrame(res.correlation, index=list(res.names), columns=list(res.names)),
         initial_check=_initial_check_table(problem, opts.discretization),
         warnings=warnings,
+        method=method,
         relaxations=relaxations,
     )

@@ -58,6 +58,9 @@ class IdentifyOptions:
             the exact gradient, two smoothings per parameter) or ``"none"``.
         hessian_step: central-difference step of the finite-difference Hessian, in standard
             errors estimated from the BFGS inverse Hessian.
+        inexact_smoothing: while the parameters are far from the optimum, stop each smoothing
+            at a relative predicted decrease of ``1e-3 |last decrease of J| / J`` (at most
+            ``1e-7``) instead of ``smoother.rtol``; the final smoothing is always tight.
     """
 
     discretization: Discretization = Discretization()
@@ -66,6 +69,7 @@ class IdentifyOptions:
     initial_hessian: Literal["gauss-newton", "finite-difference", "identity"] = "gauss-newton"
     uncertainty: Literal["gauss-newton", "finite-difference", "none"] = "gauss-newton"
     hessian_step: float = 0.1
+    inexact_smoothing: bool = True
 
 
 @dataclass
@@ -161,7 +165,9 @@ class ProfiledCost:
         # second identification of the same kind of problem compiles nothing.
         key = ("aot", disc, smoother_options, data.N, tuple(x0.shape), tuple(w.shape))
         if key not in model._cache:
-            smooth_c = smooth.lower(model, disc, smoother_options, theta_j, data, weights, x0, w).compile()
+            smooth_c = smooth.lower(
+                model, disc, smoother_options, theta_j, data, weights, x0, w, jnp.asarray(-1.0)
+            ).compile()
             sol_shape = smooth_c.out_info
             grad_c = profiled_gradient.lower(model, disc, theta_j, sol_shape, data, weights).compile()
             model._cache[key] = (smooth_c, grad_c)
@@ -173,9 +179,11 @@ class ProfiledCost:
             ).compile()
         self._info = model._cache[info_key]
         self.compile_time = time.perf_counter() - t0
-        sol = self._smooth(theta_j, data, weights, x0, w)
+        #: relative tolerance of the next smoothings (see ``identify``); tight by default
+        self.rtol = smoother_options.rtol
+        sol = self._smooth(theta_j, data, weights, x0, w, jnp.asarray(self.rtol))
         self._count(sol)
-        self.best = (self._cost(theta_j, sol), theta_j, sol)
+        self.best = (self._cost(theta_j, sol), theta_j, sol, self.rtol)
 
     def _count(self, sol):
         self.smoothings += 1
@@ -194,14 +202,15 @@ class ProfiledCost:
     def scaled(self, theta_full) -> np.ndarray:
         return np.asarray(theta_full)[self.free] / self.typical
 
-    def solve(self, s, warm: SmootherSolution | None = None):
+    def solve(self, s, warm: SmootherSolution | None = None, rtol: float | None = None):
         theta_j = jnp.asarray(self.theta_full(s))
         start = self.best[2] if warm is None else warm
-        sol = self._smooth(theta_j, self.data, self.weights, start.x0, start.w)
+        rtol = self.rtol if rtol is None else rtol
+        sol = self._smooth(theta_j, self.data, self.weights, start.x0, start.w, jnp.asarray(rtol))
         self._count(sol)
         f = self._cost(theta_j, sol)
         if np.isfinite(f) and f < self.best[0]:
-            self.best = (f, theta_j, sol)
+            self.best = (f, theta_j, sol, rtol)
         return f, theta_j, sol
 
     def information_scaled(self, theta_j, sol) -> np.ndarray:
@@ -272,7 +281,7 @@ def identify(
 
     cost = ProfiledCost(model, options.discretization, options.smoother, data, weights, theta0, free, typ, x0, w)
     s0 = cost.scaled(theta0)
-    f0, theta0_j, sol0 = cost.best
+    f0, theta0_j, sol0, _ = cost.best
     g0 = cost.gradient_full(theta0_j, sol0)[free] * typ
     if progress:
         progress("start", 0, f0)
@@ -286,12 +295,30 @@ def identify(
     if progress and H0 is not None:
         progress("initial Hessian", 0, f0)
 
+    tight = options.smoother.rtol
+    last_f = [f0]
+
     def on_iteration(it, f, gnorm):
+        # Inexact inner solves while the parameters are far off: the smoothing need only be
+        # accurate to a small fraction of the last decrease of J (never looser than 1e-7 J).
+        change = abs(last_f[0] - f)
+        last_f[0] = f
+        cost.rtol = float(np.clip(1e-3 * change / max(abs(f), 1e-300), tight, max(tight, 1e-7)))
         if progress:
             progress("iteration", it, f)
 
-    qn = minimize_bfgs(cost, s0, H0, options.bfgs, callback=on_iteration, f0_g0=(f0, g0))
-    f_opt, theta_opt_j, sol_opt = cost.solve(qn.x)
+    cost.rtol = max(tight, 1e-7) if options.inexact_smoothing else tight
+    if not options.inexact_smoothing:
+        on_iteration_used = lambda it, f, gnorm: progress and progress("iteration", it, f)  # noqa: E731
+    else:
+        on_iteration_used = on_iteration
+    qn = minimize_bfgs(cost, s0, H0, options.bfgs, callback=on_iteration_used, f0_g0=(f0, g0))
+    cost.rtol = tight
+    f_best, theta_best, sol_best, rtol_best = cost.best
+    if rtol_best <= tight and np.array_equal(np.asarray(theta_best), cost.theta_full(qn.x)):
+        f_opt, theta_opt_j, sol_opt = f_best, theta_best, sol_best  # already smoothed tightly there
+    else:
+        f_opt, theta_opt_j, sol_opt = cost.solve(qn.x, warm=sol_best)
     g_opt_full = cost.gradient_full(theta_opt_j, sol_opt)
     g_scaled = g_opt_full[free] * typ
 

@@ -35,7 +35,7 @@ class BFGSOptions:
     gtol: float = 1e-7
     xtol: float = 1e-9
     ftol: float = 1e-13
-    decrement_tol: float = 1e-9
+    decrement_tol: float = 1e-6
     c1: float = 1e-4
     c2: float = 0.9
     max_line_search: int = 20

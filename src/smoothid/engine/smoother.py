@@ -295,8 +295,12 @@ def smooth(
     weights: Weights,
     x0_start,
     w_start,
+    rtol=-1.0,
 ) -> SmootherSolution:
     """Iterate neighbouring extremals from ``(x0_start, w_start)`` to the smoothed solution.
+
+    ``rtol`` (traced, so changing it compiles nothing) overrides ``options.rtol`` when it is
+    not negative: the identification loosens it while the parameters are still far off.
 
     Shapes: ``theta_full (P,)``, ``x0_start (n,)``, ``w_start (N-1, q)``.
     """
@@ -308,6 +312,7 @@ def smooth(
         J = jnp.where(jnp.isfinite(J), J, jnp.inf)
         return xs, nu, J
 
+    tol_r = jnp.where(rtol < 0, options.rtol, rtol)
     xs0, nu0, J0 = evaluate(x0_start, w_start)
     n = x0_start.shape[0]
     init = dict(
@@ -329,7 +334,7 @@ def smooth(
     def body(c):
         A, G, H = linearize(model, disc, c["xs"], c["w"], theta_full, data)
         dx0, w_new, _, lam, pred = accessory_solve(A, G, H, c["nu"], c["x0"], c["w"], weights)
-        small = pred <= options.rtol * c["J"] + options.atol
+        small = pred <= tol_r * c["J"] + options.atol
         dw = w_new - c["w"]
 
         def trial(alpha):
@@ -369,7 +374,7 @@ def smooth(
             lam=lam,
             pred=pred,
             done=done,
-            converged=jnp.logical_or(small, pred <= 1e3 * (options.rtol * c["J"] + options.atol)),
+            converged=jnp.logical_or(small, pred <= 1e3 * (tol_r * c["J"] + options.atol)),
         )
 
     out = lax.while_loop(cond, body, init)

@@ -250,6 +250,13 @@ def _constant_prior(weights: Weights, free):
     return np.asarray(weights.theta0, dtype=float)[free], Th[np.ix_(free, free)]
 
 
+def _stopping_rule(options: IdentifyOptions):
+    """The one smoothing stops where the other methods do: when the predicted decrease of J
+    (here of the joint problem, so it measures the parameters too) is below
+    ``options.bfgs.decrement_tol``."""
+    return replace(options.smoother, rtol=0.0, atol=options.bfgs.decrement_tol)
+
+
 def identify_augmented(
     problem, options: IdentifyOptions = IdentifyOptions(), progress: Callable | None = None
 ) -> IdentificationResult:
@@ -258,7 +265,8 @@ def identify_augmented(
     Args:
         problem: a :class:`smoothid.consistency.Problem` (model, data, weights, estimate,
             x0_guess).
-        options: ``options.discretization`` and ``options.smoother`` are used.
+        options: ``options.discretization``, ``options.smoother`` and, as the stopping rule,
+            ``options.bfgs.decrement_tol`` are used.
         progress: ``progress(stage, iteration, cost)``.
 
     Returns:
@@ -289,7 +297,7 @@ def identify_augmented(
     )
     x0 = np.concatenate([np.asarray(problem.x0_guess, dtype=float), const0])
     sol, cov, history, counts, compile_time = _one_smoothing(
-        model, options.discretization, options.smoother, theta_aug, problem.data, weights, x0, progress
+        model, options.discretization, _stopping_rule(options), theta_aug, problem.data, weights, x0, progress
     )
     stats = _statistics(cov[n9:, n9:], names)
     xs = np.asarray(sol.xs)
@@ -378,7 +386,7 @@ def identify_smack(
     x0 = np.concatenate([x0_guess, const0])
     pin = 1.0 / (PIN_FRACTION * _typical_error(problem, names)) ** 2
     sol, cov, history, counts, compile_time = _one_smoothing(
-        model, options.discretization, options.smoother, theta_aug, data, weights, x0, progress, pin=pin
+        model, options.discretization, _stopping_rule(options), theta_aug, data, weights, x0, progress, pin=pin
     )
     stats = _statistics(cov[n18:, n18:], names)
     xs = np.asarray(sol.xs)
