@@ -15,8 +15,9 @@ i.e. ``M_ij = r_i' r_j`` (plus the prior) where ``r_i`` is the residual left aft
 with ``Ft_k = d f_d / d theta`` and ``Ht_k = d (E h_m + b) / d theta`` at the smoothed
 trajectory, ``Gt = G Q^1/2`` (whitened noise). This is the accessory problem (A8) of
 Appendix A with the parameter change as a known forcing; it is solved for all free parameters
-at once by the backward information filter (A9 to A14, with the forcing adding ``-S~ c`` to
-the bracket of A13) and the forward smoother (A15 to A17) carrying ``k`` right-hand sides.
+at once by :func:`smoothid.engine.linear.multi_rhs_smooth`, the backward information filter
+(A9 to A14, the forcing adding ``-S~ c`` to the bracket of A13) and forward smoother (A15 to
+A17) carrying ``k`` right-hand sides.
 The Riccati matrices are shared, so the cost is one sweep of matrix-times-(n x k) products.
 
 ``M`` is the Fisher information of the parameters in the linearised problem: its inverse is
@@ -31,12 +32,12 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
-from jax import lax
 
 from .discretize import Discretization
 from .model import Model
 from .problem import Data, Weights
-from .smoother import SmootherSolution, _mm, _spd_solve, discrete_map, linearize
+from .linear import gram, multi_rhs_smooth
+from .smoother import SmootherSolution, discrete_map, linearize
 
 __all__ = ["profiled_information"]
 
@@ -74,45 +75,9 @@ def profiled_information(
     A, G, H = linearize(model, disc, sol.xs, sol.w, theta_full, data)
     Ft, Ht = _parameter_jacobians(model, disc, theta_full, free, sol.xs, sol.w, data)
     Gt = jnp.einsum("kiq,qr->kir", G, weights.Q_sqrt)
-    Rinv = weights.R_inv
-    HR = H * Rinv[None, :, None]
-    info_S = jnp.einsum("kmi,kmj->kij", HR, H)
-    rho0 = -Ht  # change of the residuals for a unit change of each parameter, states held
-    info_Y = jnp.einsum("kmi,kmp->kip", HR, rho0)
-    q = G.shape[2]
-    eye_q = jnp.eye(q)
-
-    def backward(carry, inp):
-        S, Y = carry  # S_{k+1/k+1} (n, n), Y_{k+1/k+1} (n, k)
-        A_k, Gt_k, F_k, iS_k, iY_k = inp
-        SGt = _mm(S, Gt_k)
-        P = eye_q + _mm(Gt_k.T, SGt)
-        X = _spd_solve(P, jnp.concatenate([SGt.T, Gt_k.T], axis=1))
-        n = S.shape[0]
-        Kt, MGt = X[:, :n], X[:, n:]  # Mt Gt' S and Mt Gt'
-        S_tilde = S - _mm(SGt, Kt)
-        Y_tilde = Y - _mm(SGt, _mm(MGt, Y))  # (I - Gt Kt)' Y
-        Y_new = _mm(A_k.T, Y_tilde - _mm(S_tilde, F_k)) + iY_k
-        S_new = _mm(_mm(A_k.T, S_tilde), A_k) + iS_k
-        S_new = 0.5 * (S_new + S_new.T)
-        return (S_new, Y_new), (Kt, MGt, Y)
-
-    last = (info_S[-1], info_Y[-1])
-    (S0, Y0), (Kt, MGt, Y_next) = lax.scan(backward, last, (A, Gt, Ft, info_S[:-1], info_Y[:-1]), reverse=True)
-    dX0 = jnp.linalg.solve(S0 + weights.P0_inv, Y0)  # A15 with no prior offset: (n, k)
-
-    def forward(dX, inp):
-        A_k, Gt_k, F_k, Kt_k, MGt_k, Yn_k = inp
-        AdX = _mm(A_k, dX) + F_k
-        dV = _mm(MGt_k, Yn_k) - _mm(Kt_k, AdX)  # A16, whitened, with the forcing
-        dX_next = AdX + _mm(Gt_k, dV)  # A17
-        return dX_next, (dX, dV)
-
-    dX_last, (dX_head, dV) = lax.scan(forward, dX0, (A, Gt, Ft, Kt, MGt, Y_next))
-    dXs = jnp.concatenate([dX_head, dX_last[None]], axis=0)  # (N, n, k)
-    res = rho0 - jnp.einsum("kmi,kip->kmp", H, dXs)
-    M = jnp.einsum("kmp,km,kmr->pr", res, jnp.broadcast_to(Rinv, res.shape[:2]), res)
-    M = M + jnp.einsum("kqp,kqr->pr", dV, dV) + dX0.T @ weights.P0_inv @ dX0
+    E0 = jnp.zeros((A.shape[1], len(free)))
+    dX, V, _, _ = multi_rhs_smooth(A, Gt, H, weights.R_inv, weights.P0_inv, Ft, -Ht, E0)
+    M = gram(dX, V, H, weights.R_inv, weights.P0_inv, -Ht, E0)
     idx = jnp.asarray(free)
     M = M + weights.Theta_inv[jnp.ix_(idx, idx)]
     return 0.5 * (M + M.T)
