@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-METHODS = ("smoothing", "augmented", "smack", "filter-error", "output-error")
+METHODS = ("smoothing", "smoothing-nested", "augmented", "smack", "filter-error", "output-error")
 
 
 def _problem(factor: int, seed: int = 0):
@@ -44,8 +44,13 @@ def run_one(method: str, factor: int) -> dict:
     from smoothid.consistency import CheckOptions
     from smoothid.methods import run_method
 
+    from dataclasses import replace
+
     sim, problem = _problem(factor)
     opts = CheckOptions().identify
+    label = method
+    if method == "smoothing-nested":  # the loop of Sec. II as printed: BFGS (B5) on the profiled cost
+        method, opts = "smoothing", replace(opts, strategy="nested")
     t0 = time.perf_counter()
     first = run_method(method, problem, opts)
     first_wall = time.perf_counter() - t0
@@ -55,7 +60,7 @@ def run_one(method: str, factor: int) -> dict:
     truth = np.array([sim.errors[n] for n in res.names])
     z = (res.estimates - truth) / res.stderr
     return {
-        "method": method,
+        "method": label,
         "N": int(problem.data.N),
         "compile_s": first.compile_time,
         "first_wall_s": first_wall,

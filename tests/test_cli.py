@@ -137,3 +137,11 @@ def test_simulate_writes_the_case(tmp_path):
     df = pd.read_csv(tmp_path / "flight.csv")
     assert len(df) == 2901 and df["time"].iloc[-1] == pytest.approx(145.0)
     assert len(df.columns) == 16  # time and the paper's 15 channels
+
+
+def test_nested_strategy_from_the_command_line(case, tmp_path):
+    _, folder = case
+    res = runner.invoke(app, ["check", str(folder / "flight.csv"), "--config", str(folder / "config.toml"),
+                              "--strategy", "nested", "--out", str(tmp_path), "--quiet"])
+    assert res.exit_code == 0, res.stderr
+    assert json.loads((tmp_path / "parameters.json").read_text())["converged"] is True

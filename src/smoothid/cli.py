@@ -29,6 +29,11 @@ err_console = Console(stderr=True)
 console = Console()
 
 
+class Strategy(str, Enum):
+    joint = "joint"
+    nested = "nested"
+
+
 class Case(str, Enum):
     vsra = "vsra"
     north_crossing = "north-crossing"
@@ -40,16 +45,19 @@ def _fail(message: str, code: int = 2):
 
 
 def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=False, max_iterations=None,
-               allow_truncated=False):
+               allow_truncated=False, strategy=None):
     from dataclasses import replace
 
     from smoothid.consistency import CheckOptions, check
     from smoothid.report.outputs import write_outputs
 
     options = CheckOptions()
+    ident = options.identify
     if max_iterations is not None:
-        ident = options.identify
-        options = replace(options, identify=replace(ident, bfgs=replace(ident.bfgs, max_iterations=max_iterations)))
+        ident = replace(ident, bfgs=replace(ident.bfgs, max_iterations=max_iterations))
+    if strategy is not None:
+        ident = replace(ident, strategy=strategy)
+    options = replace(options, identify=ident)
 
     start = time.perf_counter()
     with Progress(
@@ -102,12 +110,15 @@ def check_command(
     ),
     max_iterations: Optional[int] = typer.Option(None, "--max-iterations", min=0, help="Quasi-Newton iterations at most."),
     allow_truncated: bool = typer.Option(False, "--allow-truncated", help="Read a damaged log up to the damage."),
+    strategy: Optional[Strategy] = typer.Option(
+        None, "--strategy", help="smoothing method: joint (default, one sweep per update) or nested (Sec. II as printed, BFGS)."
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),
 ):
     """Identify sensor errors, reconstruct the flight path, write parameters.json, smoothed.csv, report.html."""
     try:
         result, paths, elapsed = _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet,
-                                            max_iterations, allow_truncated)
+                                            max_iterations, allow_truncated, strategy.value if strategy else None)
     except InputError as exc:
         _fail(str(exc))
     if not quiet:

@@ -58,7 +58,11 @@ class IdentifyOptions:
             the exact gradient, two smoothings per parameter) or ``"none"``.
         hessian_step: central-difference step of the finite-difference Hessian, in standard
             errors estimated from the BFGS inverse Hessian.
-        inexact_smoothing: while the parameters are far from the optimum, stop each smoothing
+        strategy: ``"joint"``: one smoother sweep per parameter update, the Gauss-Newton form
+            of Eq. (9) with the parameter responses as extra right-hand sides
+            (:mod:`smoothid.engine.joint`); ``"nested"``: the loop of Sec. II as printed,
+            a converged smoothing, the costate gradient and the rank-two update (B5) per step.
+        inexact_smoothing: (nested) while the parameters are far from the optimum, stop each smoothing
             at a relative predicted decrease of ``1e-3 |last decrease of J| / J`` (at most
             ``1e-7``) instead of ``smoother.rtol``; the final smoothing is always tight.
     """
@@ -70,6 +74,7 @@ class IdentifyOptions:
     uncertainty: Literal["gauss-newton", "finite-difference", "none"] = "gauss-newton"
     hessian_step: float = 0.1
     inexact_smoothing: bool = True
+    strategy: Literal["joint", "nested"] = "joint"
 
 
 @dataclass

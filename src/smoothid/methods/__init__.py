@@ -19,12 +19,14 @@ METHODS = ("smoothing", "augmented", "smack", "filter-error", "output-error")
 
 
 def _smoothing(problem, options, progress, warm: IdentificationResult | None):
-    if warm is None:
-        return identify(problem.model, problem.data, problem.weights, list(problem.estimate),
-                        x0_start=problem.x0_guess, options=options, progress=progress)
-    return identify(problem.model, problem.data, problem.weights, list(problem.estimate),
-                    theta_init=warm.theta_full, x0_start=warm.states[0], w_start=warm.noise,
-                    options=options, progress=progress)
+    """The paper's algorithm, with ``options.strategy`` "joint" (default) or "nested"."""
+    run = identify
+    if options.strategy == "joint":
+        from smoothid.engine.joint import identify_joint as run
+    start = {} if warm is None else dict(theta_init=warm.theta_full, w_start=warm.noise)
+    x0 = problem.x0_guess if warm is None else warm.states[0]
+    return run(problem.model, problem.data, problem.weights, list(problem.estimate), x0_start=x0,
+               options=options, progress=progress, **start)
 
 
 def run_method(method: str, problem, options: IdentifyOptions, progress=None,
