@@ -6,7 +6,6 @@ identification did not converge (the outputs and the report are still written).
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from enum import Enum

@@ -237,6 +237,17 @@ class ProfiledCost:
         return f, g
 
 
+def free_indices(model: Model, estimate) -> np.ndarray:
+    """Indices (k,) of the parameters named in ``estimate`` in the full parameter vector."""
+    names_all = model.full_parameter_names
+    unknown = [e for e in estimate if e not in names_all]
+    if unknown:
+        raise KeyError(f"unknown parameter(s) {unknown}; the model has {list(names_all)}")
+    if len(set(estimate)) != len(estimate):
+        raise KeyError("a parameter is listed twice in estimate")
+    return np.array([names_all.index(e) for e in estimate], dtype=int)
+
+
 def _positive_definite_inverse(Hm):
     vals, vecs = np.linalg.eigh(0.5 * (Hm + Hm.T))
     floor = 1e-8 * max(np.max(np.abs(vals)), 1e-300)
@@ -270,12 +281,7 @@ def identify(
     """
     t_start = time.perf_counter()
     names_all = model.full_parameter_names
-    unknown = [e for e in estimate if e not in names_all]
-    if unknown:
-        raise KeyError(f"unknown parameter(s) {unknown}; the model has {list(names_all)}")
-    if len(set(estimate)) != len(estimate):
-        raise KeyError("a parameter is listed twice in estimate")
-    free = np.array([names_all.index(e) for e in estimate], dtype=int)
+    free = free_indices(model, estimate)
     theta0 = np.asarray(weights.theta0 if theta_init is None else theta_init, dtype=float)
     typ_all = default_typical(model, weights, theta0)
     for key, value in (typical or {}).items():

@@ -29,7 +29,7 @@ import numpy as np
 
 from .discretize import Discretization
 from .gradient import parameter_prior_cost
-from .identify import IdentificationResult, IdentifyOptions
+from .identify import IdentificationResult, IdentifyOptions, free_indices
 from .linear import gram, multi_rhs_smooth
 from .model import Model
 from .problem import Data, Weights
@@ -133,8 +133,7 @@ def identify_joint(
 ) -> IdentificationResult:
     """Identify by joint Gauss-Newton sweeps (module docstring); same result object as ``identify``."""
     t_start = time.perf_counter()
-    names_all = model.full_parameter_names
-    free = tuple(names_all.index(e) for e in estimate)
+    free = tuple(int(i) for i in free_indices(model, estimate))
     theta = jnp.asarray(weights.theta0 if theta_init is None else theta_init, dtype=float)
     theta_initial = np.asarray(theta)
     x0 = jnp.asarray(weights.x0 if x0_start is None else x0_start, dtype=float)

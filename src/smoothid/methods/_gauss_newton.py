@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from smoothid.engine.identify import IdentificationResult, default_typical
+from smoothid.engine.identify import IdentificationResult, default_typical, free_indices
 from smoothid.engine.model import wrap_angle
 from smoothid.engine.quasinewton import BFGSOptions
 from smoothid.engine.uncertainty import ParameterStatistics, parameter_statistics
@@ -77,14 +77,8 @@ def setup_unknowns(problem) -> Unknowns:
     """Unknowns of ``problem`` (see :func:`smoothid.consistency.prepare`): the parameters named in
     ``problem.estimate``, starting at ``weights.theta0``, and ``x0`` starting at ``x0_guess``."""
     model, weights = problem.model, problem.weights
-    names_all = model.full_parameter_names
     estimate = tuple(problem.estimate)
-    unknown = [e for e in estimate if e not in names_all]
-    if unknown:
-        raise KeyError(f"unknown parameter(s) {unknown}; the model has {list(names_all)}")
-    if len(set(estimate)) != len(estimate):
-        raise KeyError("a parameter is listed twice in estimate")
-    free = np.array([names_all.index(e) for e in estimate], dtype=int)
+    free = free_indices(model, estimate)
     theta0 = np.asarray(weights.theta0, dtype=float).copy()
     x0_guess = getattr(problem, "x0_guess", None)
     x0 = np.asarray(weights.x0 if x0_guess is None else x0_guess, dtype=float)
@@ -296,3 +290,36 @@ def build_result(problem, unknowns: Unknowns, gn: GaussNewtonResult, typical, st
         state_dimension=n,
         method=method,
     )
+
+
+def run_gauss_newton_method(problem, unk: Unknowns, cost_k, sens_k, options, progress, method: str, t_start):
+    """Compile the cost and sensitivity kernels, run :func:`gauss_newton`, build the result.
+
+    ``sens_k`` returns ``(J, g, M, M_data, states)``; ``states`` end up in the result.
+    """
+    model, data, weights = problem.model, problem.data, problem.weights
+    tb = jnp.asarray(unk.theta_base)
+    args = (jnp.asarray(unk.v0), tb, data, weights)
+    key = (method, options.discretization, tuple(unk.free.tolist()), data.N)
+    cost_c, t1 = compiled(model, key + ("cost",), cost_k, *args)
+    sens_c, t2 = compiled(model, key + ("sensitivities",), sens_k, *args)
+
+    def cost(v):
+        return float(cost_c(jnp.asarray(v), tb, data, weights))
+
+    def sens(v):
+        J, g, M, M_data, states = sens_c(jnp.asarray(v), tb, data, weights)
+        return float(J), np.asarray(g), np.asarray(M), (np.asarray(M_data), states)
+
+    first = sens(unk.v0)
+    typical = np.concatenate([unk.typical_parameters,
+                              initial_state_typical(first[3][0][unk.k:, unk.k:], weights.P0_inv)])
+    if progress:
+        progress("start", 0, first[0])
+    gn = gauss_newton(cost, sens, unk.v0, typical, options.bfgs, first=first,
+                      callback=(lambda it, f: progress("iteration", it, f)) if progress else None)
+    res = build_result(problem, unk, gn, typical, np.asarray(gn.aux[1]), method=method,
+                       uncertainty=options.uncertainty, compile_time=t1 + t2, t_start=t_start)
+    if progress:
+        progress("uncertainty", gn.iterations, gn.f)
+    return res

@@ -59,19 +59,11 @@ from jax.scipy.linalg import solve_triangular
 from smoothid.engine.gradient import parameter_prior_cost
 from smoothid.engine.identify import IdentificationResult, IdentifyOptions
 from smoothid.engine.model import wrap_angle
-from smoothid.engine.smoother import discrete_map
+from smoothid.engine.smoother import _mm, discrete_map
 
-from ._gauss_newton import build_result, compiled, gauss_newton, initial_state_typical, setup_unknowns
+from ._gauss_newton import run_gauss_newton_method, setup_unknowns
 
 __all__ = ["identify_filter_error", "filter_error_kernels"]
-
-
-def _mm(a, b):
-    """Small matrix (or matrix-vector) product as a broadcast and a sum, so that the products
-    of one filter step fuse into a few loop kernels instead of one library call each."""
-    if b.ndim == 1:
-        return jnp.sum(a * b[None, :], axis=1)
-    return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
 
 
 def filter_error_kernels(model, disc, free):
@@ -94,7 +86,6 @@ def filter_error_kernels(model, disc, free):
     k = idx.size
     n, m, q = model.n, model.m, model.q
     angle = model.angle_mask
-    eye_n = jnp.eye(n)
 
     def unpack(v, theta_base):
         return theta_base.at[idx].set(v[:k]), v[k:]
@@ -215,34 +206,8 @@ def identify_filter_error(problem, options: IdentifyOptions = IdentifyOptions(),
         per Fisher-scoring iteration plus one per line-search trial).
     """
     t_start = time.perf_counter()
-    model, data, weights = problem.model, problem.data, problem.weights
+    model = problem.model
     disc = options.discretization
     unk = setup_unknowns(problem)
-    free = tuple(unk.free.tolist())
-    _, cost_k, sens_k = filter_error_kernels(model, disc, free)
-    tb = jnp.asarray(unk.theta_base)
-    args = (jnp.asarray(unk.v0), tb, data, weights)
-    key = ("filter-error", disc, free, data.N)
-    cost_c, t1 = compiled(model, key + ("cost",), cost_k, *args)
-    sens_c, t2 = compiled(model, key + ("sensitivities",), sens_k, *args)
-    compile_time = t1 + t2
-
-    def cost(v):
-        return float(cost_c(jnp.asarray(v), tb, data, weights))
-
-    def sens(v):
-        J, g, M, M_data, xf = sens_c(jnp.asarray(v), tb, data, weights)
-        return float(J), np.asarray(g), np.asarray(M), (np.asarray(M_data), xf)
-
-    first = sens(unk.v0)
-    typical = np.concatenate([unk.typical_parameters,
-                              initial_state_typical(first[3][0][unk.k:, unk.k:], weights.P0_inv)])
-    if progress:
-        progress("start", 0, first[0])
-    gn = gauss_newton(cost, sens, unk.v0, typical, options.bfgs, first=first,
-                      callback=(lambda it, f: progress("iteration", it, f)) if progress else None)
-    res = build_result(problem, unk, gn, typical, np.asarray(gn.aux[1]), method="filter-error",
-                       uncertainty=options.uncertainty, compile_time=compile_time, t_start=t_start)
-    if progress:
-        progress("uncertainty", gn.iterations, gn.f)
-    return res
+    _, cost_k, sens_k = filter_error_kernels(model, disc, tuple(unk.free.tolist()))
+    return run_gauss_newton_method(problem, unk, cost_k, sens_k, options, progress, "filter-error", t_start)

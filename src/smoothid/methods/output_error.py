@@ -43,7 +43,7 @@ from smoothid.engine.gradient import parameter_prior_cost
 from smoothid.engine.identify import IdentificationResult, IdentifyOptions
 from smoothid.engine.smoother import residuals, rollout
 
-from ._gauss_newton import build_result, compiled, gauss_newton, initial_state_typical, setup_unknowns
+from ._gauss_newton import run_gauss_newton_method, setup_unknowns
 
 __all__ = ["identify_output_error", "output_error_kernels"]
 
@@ -112,33 +112,8 @@ def identify_output_error(problem, options: IdentifyOptions = IdentifyOptions(),
         per line-search trial).
     """
     t_start = time.perf_counter()
-    model, data, weights = problem.model, problem.data, problem.weights
+    model = problem.model
     disc = options.discretization
     unk = setup_unknowns(problem)
     cost_k, sens_k = output_error_kernels(model, disc, tuple(unk.free.tolist()))
-    tb = jnp.asarray(unk.theta_base)
-    args = (jnp.asarray(unk.v0), tb, data, weights)
-    key = ("output-error", disc, tuple(unk.free.tolist()), data.N)
-    cost_c, t1 = compiled(model, key + ("cost",), cost_k, *args)
-    sens_c, t2 = compiled(model, key + ("sensitivities",), sens_k, *args)
-    compile_time = t1 + t2
-
-    def cost(v):
-        return float(cost_c(jnp.asarray(v), tb, data, weights))
-
-    def sens(v):
-        J, g, M, M_data, xs = sens_c(jnp.asarray(v), tb, data, weights)
-        return float(J), np.asarray(g), np.asarray(M), (np.asarray(M_data), xs)
-
-    first = sens(unk.v0)
-    typical = np.concatenate([unk.typical_parameters,
-                              initial_state_typical(first[3][0][unk.k:, unk.k:], weights.P0_inv)])
-    if progress:
-        progress("start", 0, first[0])
-    gn = gauss_newton(cost, sens, unk.v0, typical, options.bfgs, first=first,
-                      callback=(lambda it, f: progress("iteration", it, f)) if progress else None)
-    res = build_result(problem, unk, gn, typical, np.asarray(gn.aux[1]), method="output-error",
-                       uncertainty=options.uncertainty, compile_time=compile_time, t_start=t_start)
-    if progress:
-        progress("uncertainty", gn.iterations, gn.f)
-    return res
+    return run_gauss_newton_method(problem, unk, cost_k, sens_k, options, progress, "output-error", t_start)

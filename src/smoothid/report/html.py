@@ -165,8 +165,8 @@ def _header(result) -> str:
     t = np.asarray(rec.time, dtype=float)
     span = f"{t[0]:.3f} s to {t[-1]:.3f} s ({t[-1] - t[0]:.3f} s)" if t.size else "no samples"
     rate = f", {1.0 / np.median(np.diff(t)):.4g} Hz" if t.size > 1 else ""
-    status = (f'<span class="good">converged</span>' if e.converged
-              else f'<span class="bad">NOT converged</span>')
+    status = ('<span class="good">converged</span>' if e.converged
+              else '<span class="bad">NOT converged</span>')
     rows = [
         ("Source", _e(rec.source)),
         ("Method", _e(getattr(result, "method", "smoothing"))),
