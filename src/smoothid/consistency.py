@@ -45,7 +45,7 @@ from smoothid.engine.discretize import Discretization
 from smoothid.engine.identify import IdentificationResult, IdentifyOptions
 from smoothid.engine.model import Model
 from smoothid.engine.problem import make_data, make_weights
-from smoothid.engine.smoother import rollout
+from smoothid.engine.smoother import outputs_along, rollout
 from smoothid.errors import InputError
 from smoothid.io import Config, FlightRecord, load_config, read_record
 from smoothid.methods import METHODS, run_method
@@ -365,22 +365,27 @@ def _scale_bias(res: IdentificationResult, channel: str) -> tuple[float, float]:
     return res.value(f"{channel}.scale"), res.value(f"{channel}.bias")
 
 
+_rollout = jax.jit(rollout, static_argnames=("model", "disc"))
+_corrected_inputs_along = jax.jit(jax.vmap(corrected_inputs, in_axes=(0, None, 0)))
+
+
 def _smoothed_table(problem: Problem, res: IdentificationResult) -> pd.DataFrame:
     model, rec = problem.model, problem.record
     cols: dict[str, np.ndarray] = {"time": rec.time}
     for i, s in enumerate(STATE_NAMES):
         cols[s] = res.states[:, i]
-    theta = jnp.asarray(model.split(jnp.asarray(res.theta_full))[0])
+    theta_full = jnp.asarray(res.theta_full)
+    theta = model.split(theta_full)[0]
     u = jnp.asarray(rec.inputs_array())
-    air = kinematic_model(("V", "alpha", "beta"), airdata_lever_arm=tuple(problem.config.airdata.lever_arm))
-    vab = np.asarray(jax.vmap(air.measurement, in_axes=(0, 0, None, 0))(jnp.asarray(res.states), u, theta,
-                                                                         jnp.asarray(rec.time)))
+    t = jnp.asarray(rec.time)
+    states = jnp.asarray(res.states)
+    air = _cached_model(("V", "alpha", "beta"), (), tuple(problem.config.airdata.lever_arm))
+    vab = np.asarray(outputs_along(air, states, u, theta_full[: model.p], t, true_outputs=True))
     for i, s in enumerate(("V", "alpha", "beta")):
         cols[s] = vab[:, i]
     w_rows = np.concatenate([res.noise, res.noise[-1:]], axis=0)  # w_k is held over [t_k, t_k+1]
-    true_inputs = np.asarray(jax.vmap(corrected_inputs, in_axes=(0, None, 0))(u, theta, jnp.asarray(w_rows)))
-    h_true = np.asarray(jax.vmap(model.measurement, in_axes=(0, 0, None, 0))(jnp.asarray(res.states), u, theta,
-                                                                             jnp.asarray(rec.time)))
+    true_inputs = np.asarray(_corrected_inputs_along(u, theta, jnp.asarray(w_rows)))
+    h_true = np.asarray(outputs_along(model, states, u, theta_full, t, true_outputs=True))
     for i, c in enumerate(INPUT_CHANNELS):
         s, b = _scale_bias(res, c)
         cols[f"model.{c}"] = true_inputs[:, i]
@@ -410,8 +415,8 @@ def _initial_check_table(problem: Problem, disc: Discretization) -> pd.DataFrame
     """Figs. 2 and 3: integrate the measured rates and accelerations, nominal parameters."""
     model, data = problem.model, problem.data
     theta = model.default_full_parameters()
-    xs = rollout(model, disc, jnp.asarray(problem.x0_guess), jnp.zeros((data.N - 1, model.q)), theta, data)
-    y = jax.vmap(model.measurement, in_axes=(0, 0, None, 0))(xs, data.u, model.split(theta)[0], data.t)
+    xs = _rollout(model, disc, jnp.asarray(problem.x0_guess), jnp.zeros((data.N - 1, model.q)), theta, data)
+    y = outputs_along(model, xs, data.u, theta, data.t, true_outputs=True)
     cols = {"time": problem.record.time}
     for i, s in enumerate(STATE_NAMES):
         cols[s] = np.asarray(xs[:, i])

@@ -25,7 +25,6 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable, Literal, Sequence
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -35,7 +34,7 @@ from .information import profiled_information
 from .model import Model
 from .problem import Data, Weights
 from .quasinewton import BFGSOptions, minimize_bfgs
-from .smoother import SmootherOptions, SmootherSolution, smooth
+from .smoother import SmootherOptions, SmootherSolution, outputs_along, smooth
 from .uncertainty import ParameterStatistics, finite_difference_hessian, parameter_statistics
 
 __all__ = ["IdentifyOptions", "IdentificationResult", "identify", "ProfiledCost"]
@@ -357,9 +356,7 @@ def identify(
 
     theta_opt = np.asarray(theta_opt_j)
     xs = np.asarray(sol_opt.xs)
-    y = np.asarray(
-        jax.vmap(model.outputs_with_errors, in_axes=(0, 0, None, 0))(sol_opt.xs, data.u, theta_opt_j, data.t)
-    )
+    y = np.asarray(outputs_along(model, sol_opt.xs, data.u, theta_opt_j, data.t))
     mask = np.asarray(data.mask)
     nu = np.where(mask, np.asarray(sol_opt.nu), np.nan)
     total = time.perf_counter() - t_start

@@ -33,7 +33,7 @@ from .identify import IdentificationResult, IdentifyOptions, free_indices
 from .linear import gram, multi_rhs_smooth
 from .model import Model
 from .problem import Data, Weights
-from .smoother import discrete_map, residuals, rollout, smoothing_cost
+from .smoother import discrete_map, outputs_along, residuals, rollout, smoothing_cost
 from .uncertainty import parameter_statistics
 
 __all__ = ["identify_joint"]
@@ -177,7 +177,7 @@ def identify_joint(
     stats = parameter_statistics(M, typical, list(estimate))
     theta_np = np.asarray(theta)
     xs = np.asarray(out["xs"])
-    y = np.asarray(jax.vmap(model.outputs_with_errors, in_axes=(0, 0, None, 0))(out["xs"], data.u, theta, data.t))
+    y = np.asarray(outputs_along(model, out["xs"], data.u, theta, data.t))
     mask = np.asarray(data.mask)
     g = np.asarray(out["g"])
     total = time.perf_counter() - t_start

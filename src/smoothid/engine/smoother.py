@@ -48,6 +48,7 @@ __all__ = [
     "rollout",
     "residuals",
     "smoothing_cost",
+    "outputs_along",
     "linearize",
     "accessory_solve",
     "smooth",
@@ -127,6 +128,18 @@ def residuals(model: Model, xs, theta_full, data: Data):
     nu = data.z - y
     nu = jnp.where(model.angle_mask[None, :], wrap_angle(nu), nu)
     return jnp.where(data.mask, nu, 0.0)
+
+
+@partial(jax.jit, static_argnames=("model", "true_outputs"))
+def outputs_along(model: Model, xs, u, theta_full, t, true_outputs: bool = False):
+    """Model outputs (N, m) along a trajectory: ``E h_m + b``, or ``h_m`` with ``true_outputs``.
+
+    Compiled once per model, so that results are assembled without op-by-op dispatch.
+    """
+    if true_outputs:
+        theta = model.split(theta_full)[0]
+        return jax.vmap(model.measurement, in_axes=(0, 0, None, 0))(xs, u, theta, t)
+    return jax.vmap(model.outputs_with_errors, in_axes=(0, 0, None, 0))(xs, u, theta_full, t)
 
 
 def smoothing_cost(x0, w, nu, weights: Weights):

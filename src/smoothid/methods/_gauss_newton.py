@@ -39,6 +39,7 @@ import numpy as np
 from smoothid.engine.identify import IdentificationResult, default_typical, free_indices
 from smoothid.engine.model import wrap_angle
 from smoothid.engine.quasinewton import BFGSOptions
+from smoothid.engine.smoother import outputs_along
 from smoothid.engine.uncertainty import ParameterStatistics, parameter_statistics
 
 __all__ = [
@@ -250,8 +251,7 @@ def build_result(problem, unknowns: Unknowns, gn: GaussNewtonResult, typical, st
                                     float("nan"))
     xs = np.asarray(states, dtype=float)
     theta_j = jnp.asarray(theta_opt)
-    y = np.asarray(jax.vmap(model.outputs_with_errors, in_axes=(0, 0, None, 0))(jnp.asarray(xs), data.u, theta_j,
-                                                                              data.t))
+    y = np.asarray(outputs_along(model, jnp.asarray(xs), data.u, theta_j, data.t))
     nu = np.asarray(data.z) - y
     nu = np.where(np.asarray(model.angle_mask)[None, :], np.asarray(wrap_angle(jnp.asarray(nu))), nu)
     nu = np.where(np.asarray(data.mask), nu, np.nan)

@@ -66,7 +66,7 @@ from smoothid.engine.augment import (
 from smoothid.engine.identify import IdentificationResult, IdentifyOptions
 from smoothid.engine.model import Model, wrap_angle
 from smoothid.engine.problem import Data, Weights
-from smoothid.engine.smoother import residuals, rollout, smooth, smoothing_cost
+from smoothid.engine.smoother import outputs_along, residuals, rollout, smooth, smoothing_cost
 from smoothid.engine.uncertainty import ParameterStatistics, parameter_statistics
 
 __all__ = ["identify_augmented", "identify_smack", "SMACK_PRIOR_SIGMA"]
@@ -179,7 +179,7 @@ def _nine_state_result(
     theta[free] = estimates
     theta_j = jnp.asarray(theta)
     xs = jnp.asarray(states9)
-    y = np.asarray(jax.vmap(model.outputs_with_errors, in_axes=(0, 0, None, 0))(xs, data.u, theta_j, data.t))
+    y = np.asarray(outputs_along(model, xs, data.u, theta_j, data.t))
     mask = np.asarray(data.mask)
     nu = np.asarray(data.z) - y
     angle = np.asarray(model.angle_mask)
