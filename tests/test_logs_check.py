@@ -33,6 +33,7 @@ def test_octorotor_flight_checks_with_the_preset_alone(tmp_path):
     assert out["noise"]["h"]["sigma"] < 2.0 and out["noise"]["x"]["sigma"] < 2.0
     html = (tmp_path / "report.html").read_text()
     assert "Samples per channel" in html and "5496" in html  # IMU samples in the airborne segment
+    assert "not independent sensors" in html  # the attitude is the autopilot's own estimate
 
 
 @pytest.mark.skipif(not ULOG.exists(), reason="shared flight logs not present")

@@ -30,7 +30,7 @@ from smoothid.errors import InputError
 from smoothid.io._geo import geodetic_to_local, wrap_2pi
 from smoothid.io._multirate import Stream, assemble, log_mappings, quiet
 from smoothid.io.config import Config
-from smoothid.io.record import FlightRecord
+from smoothid.io.record import ESTIMATED_ATTITUDE_NOTE, FlightRecord
 from smoothid.io.units import _factor
 
 __all__ = ["read_dataflash"]
@@ -244,6 +244,7 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
                 "sdlog2 or GyrX.. for ArduPilot)"
             )
         notes.append("preset " + ("px4-sdlog2" if px4 else "ardupilot") + ": IMU instance 0")
+        notes.append(ESTIMATED_ATTITUDE_NOTE)
         mapped = log_mappings(config, source, "DataFlash")
         preset = {k: list(v) for k, v in preset.items()}
         for ch, msg, fld, _f in mapped:

@@ -28,6 +28,12 @@ __all__ = [
 ]
 
 MIN_SAMPLES = 10
+#: Said of autopilot logs whose attitude comes from the onboard estimator.
+ESTIMATED_ATTITUDE_NOTE = (
+    "phi, theta, psi are the autopilot estimator's outputs, computed from these same gyros: "
+    "they are not independent sensors, so their residuals are small and the gyro biases are "
+    "relative to the estimator's attitude"
+)
 #: Automatic airborne segment (autopilot logs): a sample is "moving" when the height above the
 #: first sample exceeds AIRBORNE_HEIGHT (barometric height if logged, else GNSS) or the GNSS
 #: ground speed exceeds AIRBORNE_SPEED; the segment runs from the first to the last moving

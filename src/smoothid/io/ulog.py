@@ -31,7 +31,7 @@ from smoothid.errors import InputError
 from smoothid.io._geo import geodetic_to_local, quat_to_euler
 from smoothid.io._multirate import Stream, assemble, log_mappings, quiet
 from smoothid.io.config import Config
-from smoothid.io.record import FlightRecord
+from smoothid.io.record import ESTIMATED_ATTITUDE_NOTE, FlightRecord
 
 __all__ = ["read_ulog"]
 
@@ -121,6 +121,7 @@ def read_ulog(path: str | Path, config: Config, *, t_from=None, t_to=None, allow
     for i, c in enumerate(("ax", "ay", "az")):
         chans[c] = np.asarray(imu[f"accelerometer_m_s2[{i}]"], dtype=np.float64)
     notes.append("preset px4-ulog: IMU sensor_combined")
+    notes.append(ESTIMATED_ATTITUDE_NOTE)
 
     streams: list[Stream] = []
     att = topics.get("vehicle_attitude")
