@@ -482,8 +482,10 @@ def check(
         )
         first = res
         res = run_method(method, problem, opts, progress, warm=first)
-        res.compile_time += first.compile_time
-        res.run_time += first.run_time
+        # Counts and times cover both identifications, so the cost of the check is honest.
+        for name in ("compile_time", "run_time", "iterations", "smoothings", "smoother_iterations", "passes"):
+            setattr(res, name, getattr(res, name) + getattr(first, name))
+        res.cost_history = list(first.cost_history) + list(res.cost_history)
         relaxations = 1
     warnings = list(res.warnings)
     if not res.converged:
