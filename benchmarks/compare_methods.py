@@ -134,11 +134,14 @@ def outside_dynamax(factor: int) -> dict | None:
 
 
 def outside_aeroid(factor: int) -> dict | None:
+    """Not wired: aeroid's identify() integrates a Python model with scipy's adaptive solver and
+    takes finite-difference gradients; our JAX model called sample by sample from there would
+    measure dispatch overhead, not the method. A NumPy port of Eqs. (16)-(18) is the way."""
     try:
         import aeroid  # noqa: F401
     except Exception:
         return None
-    return {"note": "aeroid is installed but its model API was not wired here; see docs/benchmarks.md"}
+    return {"note": "aeroid installed; comparison not wired (see the docstring of outside_aeroid)"}
 
 
 def table(rows: list[dict]) -> str:
@@ -162,10 +165,11 @@ def main():
     ap.add_argument("--methods", nargs="*", default=list(METHODS))
     ap.add_argument("--write", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--outside-only", action="store_true", help="only the outside implementations")
     args = ap.parse_args()
     rows, outside = [], []
     for factor in args.factors:
-        for m in args.methods:
+        for m in ([] if args.outside_only else args.methods):
             r = run_one(m, factor)
             rows.append(r)
             print(json.dumps(r), flush=True)
@@ -174,6 +178,8 @@ def main():
             if o is not None:
                 outside.append(o)
                 print(json.dumps(o), flush=True)
+    if not rows:
+        return
     md = table(rows)
     print(md)
     if args.json:
