@@ -134,14 +134,13 @@ def outside_dynamax(factor: int) -> dict | None:
 
 
 def outside_aeroid(factor: int) -> dict | None:
-    """Not wired: aeroid's identify() integrates a Python model with scipy's adaptive solver and
-    takes finite-difference gradients; our JAX model called sample by sample from there would
-    measure dispatch overhead, not the method. A NumPy port of Eqs. (16)-(18) is the way."""
+    """aeroid integrates a Python model sample by sample; its timing needs the NumPy port of the
+    model in benchmarks/aeroid_vsra.py, run on its own (about 2 minutes for 10 s of data)."""
     try:
         import aeroid  # noqa: F401
     except Exception:
         return None
-    return {"note": "aeroid installed; comparison not wired (see the docstring of outside_aeroid)"}
+    return {"note": "aeroid installed: run benchmarks/aeroid_vsra.py for its timing"}
 
 
 def table(rows: list[dict]) -> str:
