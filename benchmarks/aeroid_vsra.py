@@ -7,7 +7,7 @@ sigma^2 dt. Usage (in an environment with aeroid installed):
 
     python benchmarks/aeroid_vsra.py [DURATION_S]
 """
-import time, sys, numpy as np, tomllib
+import time, sys, numpy as np
 import aeroid
 from smoothid.aircraft.simulate import vsra_case, DEFAULT_RADARS
 G0 = 9.80665
