@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 import tomllib
 from pathlib import Path
@@ -184,20 +182,9 @@ def main():
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "outside": outside}, indent=2))
     if args.write:
-        machine = f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
-        block = (f"<!-- compare-methods:start -->\nMachine: {machine}. Command: "
-                 f"`.venv/bin/python benchmarks/compare_methods.py --write` ({time.strftime('%Y-%m-%d')}).\n\n"
-                 f"{md}\n<!-- compare-methods:end -->")
-        doc = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
-        text = doc.read_text() if doc.exists() else "# Benchmarks\n"
-        if "<!-- compare-methods:start -->" in text:
-            a = text.index("<!-- compare-methods:start -->")
-            b = text.index("<!-- compare-methods:end -->") + len("<!-- compare-methods:end -->")
-            text = text[:a] + block + text[b:]
-        else:
-            text += "\n## Methods compared\n\n" + block + "\n"
-        doc.write_text(text)
+        from _doc import write_block
 
+        write_block("compare-methods", "Methods compared", ".venv/bin/python benchmarks/compare_methods.py --write", md)
 
 if __name__ == "__main__":
     main()

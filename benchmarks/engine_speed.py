@@ -15,12 +15,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import resource
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 OUTPUTS = ("phi", "theta", "psi", "V", "alpha", "beta", "vn", "ve", "vd",
            "radar1_range", "radar1_bearing", "radar1_elevation",
@@ -135,22 +133,9 @@ def main():
     md = table(rows)
     print(md)
     if args.write:
-        machine = f"{platform.processor() or platform.machine()}, {platform.system()} {platform.release()}"
-        import os
+        from _doc import write_block
 
-        block = (f"<!-- engine-speed:start -->\nMachine: {machine}, {os.cpu_count()} cores. "
-                 f"Command: `.venv/bin/python benchmarks/engine_speed.py --write` "
-                 f"({time.strftime('%Y-%m-%d')}).\n\n{md}\n<!-- engine-speed:end -->")
-        doc = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
-        text = doc.read_text() if doc.exists() else "# Benchmarks\n"
-        if "<!-- engine-speed:start -->" in text:
-            a = text.index("<!-- engine-speed:start -->")
-            b = text.index("<!-- engine-speed:end -->") + len("<!-- engine-speed:end -->")
-            text = text[:a] + block + text[b:]
-        else:
-            text += "\n## Engine speed\n\n" + block + "\n"
-        doc.write_text(text)
-
+        write_block("engine-speed", "Engine speed", ".venv/bin/python benchmarks/engine_speed.py --write", md)
 
 if __name__ == "__main__":
     main()

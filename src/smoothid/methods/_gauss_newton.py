@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from smoothid.engine.gradient import parameter_prior_cost
 from smoothid.engine.identify import IdentificationResult, default_typical, free_indices
 from smoothid.engine.model import wrap_angle
 from smoothid.engine.quasinewton import BFGSOptions
@@ -85,6 +86,23 @@ def setup_unknowns(problem) -> Unknowns:
     x0 = np.asarray(weights.x0 if x0_guess is None else x0_guess, dtype=float)
     typ = default_typical(model, weights, theta0)[free]
     return Unknowns(estimate, free, theta0, np.concatenate([theta0[free], x0]), typ)
+
+
+def unknown_vector_functions(free):
+    """``unpack(v, theta_base) -> (theta_full, x0)`` and ``prior(v, theta_base, weights)``, the
+    parameter and initial-state prior terms of J, for ``v = [theta_free, x0]``."""
+    idx = np.asarray(free, dtype=int)
+    k = idx.size
+
+    def unpack(v, theta_base):
+        return theta_base.at[idx].set(v[:k]), v[k:]
+
+    def prior(v, theta_base, weights):
+        theta_full, x0 = unpack(v, theta_base)
+        dx = x0 - weights.x0
+        return parameter_prior_cost(theta_full, weights) + 0.5 * dx @ weights.P0_inv @ dx
+
+    return unpack, prior
 
 
 def initial_state_typical(M_data_xx, P0_inv) -> np.ndarray:

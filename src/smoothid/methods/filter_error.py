@@ -52,16 +52,14 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax import lax
 from jax.scipy.linalg import solve_triangular
 
-from smoothid.engine.gradient import parameter_prior_cost
 from smoothid.engine.identify import IdentificationResult, IdentifyOptions
 from smoothid.engine.model import wrap_angle
 from smoothid.engine.smoother import _mm, discrete_map
 
-from ._gauss_newton import run_gauss_newton_method, setup_unknowns
+from ._gauss_newton import run_gauss_newton_method, setup_unknowns, unknown_vector_functions
 
 __all__ = ["identify_filter_error", "filter_error_kernels"]
 
@@ -82,18 +80,10 @@ def filter_error_kernels(model, disc, free):
     the initial state.
     """
     f_d = discrete_map(model, disc)
-    idx = np.asarray(free, dtype=int)
-    k = idx.size
     n, m, q = model.n, model.m, model.q
     angle = model.angle_mask
 
-    def unpack(v, theta_base):
-        return theta_base.at[idx].set(v[:k]), v[k:]
-
-    def prior(v, theta_base, weights):
-        theta_full, x0 = unpack(v, theta_base)
-        dx = x0 - weights.x0
-        return parameter_prior_cost(theta_full, weights) + 0.5 * dx @ weights.P0_inv @ dx
+    unpack, prior = unknown_vector_functions(free)
 
     def measurement_update(x, P, z, mask, u, t, theta_full, R):
         def h(x):

@@ -37,13 +37,11 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from smoothid.engine.gradient import parameter_prior_cost
 from smoothid.engine.identify import IdentificationResult, IdentifyOptions
 from smoothid.engine.smoother import residuals, rollout
 
-from ._gauss_newton import run_gauss_newton_method, setup_unknowns
+from ._gauss_newton import run_gauss_newton_method, setup_unknowns, unknown_vector_functions
 
 __all__ = ["identify_output_error", "output_error_kernels"]
 
@@ -56,16 +54,8 @@ def output_error_kernels(model, disc, free):
     ``n`` unknowns are the initial state. ``M_data = S'S`` is the information without the
     priors; ``xs (N, n)`` the simulated trajectory.
     """
-    idx = np.asarray(free, dtype=int)
-    k = idx.size
 
-    def unpack(v, theta_base):
-        return theta_base.at[idx].set(v[:k]), v[k:]
-
-    def prior(v, theta_base, weights):
-        theta_full, x0 = unpack(v, theta_base)
-        dx = x0 - weights.x0
-        return parameter_prior_cost(theta_full, weights) + 0.5 * dx @ weights.P0_inv @ dx
+    unpack, prior = unknown_vector_functions(free)
 
     def simulate(v, theta_base, data, weights):
         theta_full, x0 = unpack(v, theta_base)
