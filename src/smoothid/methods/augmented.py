@@ -63,7 +63,7 @@ from smoothid.engine.augment import (
     augmented_parameters,
     initial_state_covariance,
 )
-from smoothid.engine.identify import IdentificationResult, IdentifyOptions
+from smoothid.engine.identify import IdentificationResult, IdentifyOptions, free_indices
 from smoothid.engine.model import Model, wrap_angle
 from smoothid.engine.problem import Data, Weights
 from smoothid.engine.smoother import outputs_along, residuals, rollout, smooth, smoothing_cost
@@ -172,8 +172,7 @@ def _nine_state_result(
     """Lay a one-smoothing result out in terms of the 9-state ``problem.model``."""
     model = problem.model
     data = problem.data
-    full = model.full_parameter_names
-    free = np.array([full.index(n) for n in names], dtype=int)
+    free = free_indices(model, names)
     theta0 = np.asarray(problem.weights.theta0, dtype=float)
     theta = theta0.copy()
     theta[free] = estimates
@@ -234,16 +233,6 @@ def _nine_state_result(
     )
 
 
-def _check_names(problem, full_names) -> tuple[str, ...]:
-    names = tuple(problem.estimate)
-    unknown = [n for n in names if n not in full_names]
-    if unknown:
-        raise KeyError(f"unknown parameter(s) {unknown}; the model has {list(full_names)}")
-    if len(set(names)) != len(names):
-        raise KeyError("a parameter is listed twice in estimate")
-    return names
-
-
 def _constant_prior(weights: Weights, free):
     """Prior (mean, information) of the constant states: the problem's parameter prior."""
     Th = np.asarray(weights.Theta_inv, dtype=float)
@@ -276,8 +265,8 @@ def identify_augmented(
     """
     t_start = time.perf_counter()
     base = problem.model
-    names = _check_names(problem, base.full_parameter_names)
-    free = np.array([base.full_parameter_names.index(n) for n in names], dtype=int)
+    names = tuple(problem.estimate)
+    free = free_indices(base, names)
     model = _augmented_model(base, names)
     w9 = problem.weights
     theta0 = np.asarray(w9.theta0, dtype=float)
@@ -344,7 +333,8 @@ def identify_smack(
     lever = tuple(float(v) for v in cfg.airdata.lever_arm)
     outputs = tuple(problem.outputs)
     base = cached_smack_model(outputs, radars, lever, ())
-    names = _check_names(problem, base.full_parameter_names)
+    names = tuple(problem.estimate)
+    free_indices(base, names)  # unknown or repeated names raise here, before any compilation
     model = cached_smack_model(outputs, radars, lever, names)
     n18, k = base.n, len(names)
     data = _smack_data(problem)
