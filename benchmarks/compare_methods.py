@@ -30,16 +30,16 @@ METHODS = ("smoothing", "smoothing-nested", "augmented", "smack", "filter-error"
 
 def _problem(factor: int, seed: int = 0):
     from smoothid.aircraft.simulate import vsra_case
-    from smoothid.consistency import prepare
+    from smoothid.check import build_problem
     from smoothid.io import config_from_dict, read_record
 
     sim = vsra_case(seed=seed, rate_hz=20.0 * factor)
     cfg = config_from_dict(tomllib.loads(sim.config_toml()))
-    return sim, prepare(read_record(sim.data, cfg), cfg)
+    return sim, build_problem(read_record(sim.data, cfg), cfg)
 
 
 def run_one(method: str, factor: int) -> dict:
-    from smoothid.consistency import CheckOptions
+    from smoothid.check import CheckOptions
     from smoothid.methods import run_method
 
     from dataclasses import replace
@@ -87,7 +87,7 @@ def outside_dynamax(factor: int) -> dict | None:
 
     sim, problem = _problem(factor)
     model, data, weights = problem.model, problem.data, problem.weights
-    from smoothid.consistency import CheckOptions
+    from smoothid.check import CheckOptions
 
     disc = CheckOptions().identify.discretization
     f_d = discrete_map(model, disc)

@@ -8,7 +8,7 @@ import sys
 import time
 
 t0 = time.perf_counter()
-import smoothid.consistency as consistency  # noqa: E402
+import smoothid.check as consistency  # noqa: E402
 from smoothid.report.outputs import write_outputs  # noqa: E402
 
 t1 = time.perf_counter()

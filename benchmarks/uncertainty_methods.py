@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 
 from smoothid.aircraft.simulate import vsra_case
-from smoothid.consistency import CheckOptions, check
+from smoothid.check import CheckOptions, check
 from smoothid.io import config_from_dict
 
 

@@ -15,7 +15,7 @@ import tomllib
 import numpy as np
 
 from smoothid.aircraft.simulate import vsra_case
-from smoothid.consistency import CheckOptions, prepare
+from smoothid.check import CheckOptions, build_problem
 from smoothid.io import config_from_dict, read_record
 from smoothid.methods import run_method
 
@@ -30,7 +30,7 @@ def main():
     for seed in range(args.runs):
         sim = vsra_case(seed=1000 + seed)
         cfg = config_from_dict(tomllib.loads(sim.config_toml()))
-        problem = prepare(read_record(sim.data, cfg), cfg)
+        problem = build_problem(read_record(sim.data, cfg), cfg)
         res = run_method(args.method, problem, CheckOptions().identify)
         names = res.names
         truth = np.array([sim.errors[n] for n in names])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from smoothid.aircraft.simulate import north_crossing_case, vsra_case
-from smoothid.consistency import CheckOptions, check, estimate_noise_sigma, prepare
+from smoothid.check import CheckOptions, check, estimate_noise_sigma, build_problem
 from smoothid.engine.identify import identify
 from smoothid.io import config_from_dict, read_record
 
@@ -63,7 +63,7 @@ def test_smoothing_beats_a_plain_output_error_fit(vsra):
     nowhere to go but into the parameters (the point of Sec. III.A)."""
     sim, res = vsra
     record = read_record(sim.data, _config(sim))
-    problem = prepare(record, _config(sim))
+    problem = build_problem(record, _config(sim))
     zero = jnp.zeros((6, 6))
     oe_weights = replace(problem.weights, Q=zero, Q_sqrt=zero, Q_pinv=zero)
     oe = identify(problem.model, problem.data, oe_weights, list(problem.estimate), x0_start=problem.x0_guess,

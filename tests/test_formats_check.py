@@ -7,7 +7,7 @@ import pytest
 import scipy.io
 
 from smoothid.aircraft.simulate import vsra_case
-from smoothid.consistency import check
+from smoothid.check import check
 from smoothid.io import config_from_dict
 
 

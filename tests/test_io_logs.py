@@ -450,3 +450,32 @@ def test_ulog_channels_mapping():
         read_record(ULOG, config_from_dict({"channels": {"V": {"column": "nope.x"}}}))
     with pytest.raises(InputError, match="topic airspeed has no field 'tas'"):
         read_record(ULOG, config_from_dict({"channels": {"V": {"column": "airspeed.tas"}}}))
+
+
+def test_gnss_speed_and_course_instead_of_ned_velocity(aplog):
+    # ArduPilot logs ground speed and course (GPS Spd, GCrs): with [gnss] velocity = "speed-course"
+    # the reader gives them as they are, with vd, and no vn/ve (the same information twice).
+    cfg = config_from_dict({"gnss": {"velocity": "speed-course"}, "segment": {"auto": False}})
+    rec = read_record(aplog, cfg)
+    c = rec.channels
+    assert {"gs", "course", "vd"} <= set(c.columns) and not {"vn", "ve"} & set(c.columns)
+    air = c["h"].dropna() > 10
+    np.testing.assert_allclose(c["gs"].dropna()[air], 10.0, rtol=1e-6)
+    np.testing.assert_allclose(c["course"].dropna(), math.radians(90.0), rtol=1e-6)
+    assert rec.counts["gs"] == rec.counts["vd"]
+    check_accounting(rec)
+
+
+def test_ulog_speed_and_course():
+    mission = SHARED / "px4_quad_mission_flight_esc_status.ulg"
+    rec = read_record(mission, config_from_dict({"gnss": {"velocity": "speed-course"}}))
+    ned = read_record(mission)
+    assert not {"vn", "ve"} & set(rec.channels.columns)
+    gs, course = rec.channels["gs"].to_numpy(), rec.channels["course"].to_numpy()
+    vn, ve = ned.channels["vn"].to_numpy(), ned.channels["ve"].to_numpy()
+    ok = np.isfinite(gs) & np.isfinite(vn)
+    assert ok.sum() > 100 and np.nanmax(gs) > 5.0
+    # the receiver's own vel_m_s agrees with its north/east velocity (same fix, same solution)
+    np.testing.assert_allclose(gs[ok], np.hypot(vn[ok], ve[ok]), atol=0.01)
+    assert np.nanmin(course) >= 0.0 and np.nanmax(course) < 2 * math.pi
+    check_accounting(rec)

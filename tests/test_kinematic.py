@@ -107,6 +107,8 @@ def test_outputs_against_hand_computation():
         "V": vtot, "alpha": math.atan2(ws, us), "beta": math.asin(vs / vtot),
         "x": pos[0], "y": pos[1], "h": pos[2], "h_baro": pos[2],
         "vn": vel[0], "ve": vel[1], "vd": -vel[2],
+        # issue 8: GNSS ground track and a height above ground (flat terrain at the datum)
+        "gs": math.hypot(vel[0], vel[1]), "course": math.atan2(vel[1], vel[0]) % (2 * math.pi), "hagl": pos[2],
     }
     for site, s in RADARS.items():
         dx, dy, dh = pos - np.array(s)
@@ -162,7 +164,7 @@ def test_jacobians_finite():
 def test_angle_outputs():
     m = kinematic_model(ALL_OUTPUTS, RADARS)
     assert set(m.angle_outputs) == {
-        "phi", "theta", "psi", "alpha", "beta",
+        "phi", "theta", "psi", "alpha", "beta", "course",
         "radar1_bearing", "radar1_elevation", "r2_bearing", "r2_elevation",
     }
     assert kinematic_model(["V", "x", "radar1_range"], RADARS).angle_outputs == ()
@@ -183,8 +185,9 @@ def test_helpers():
     assert channel_names_for_radars({"a": (0, 0, 0), "b": (1, 1, 1)}) == (
         "a_range", "a_bearing", "a_elevation", "b_range", "b_bearing", "b_elevation")
     kinds = {n: output_unit_kind(n) for n in ALL_OUTPUTS + INPUT_CHANNELS}
-    assert {n for n, k in kinds.items() if k == "speed"} == {"V", "vn", "ve", "vd"}
-    assert {n for n, k in kinds.items() if k == "length"} == {"x", "y", "h", "h_baro", "radar1_range", "r2_range"}
+    assert {n for n, k in kinds.items() if k == "speed"} == {"V", "vn", "ve", "vd", "gs"}
+    assert {n for n, k in kinds.items() if k == "length"} == {"x", "y", "h", "h_baro", "hagl", "radar1_range",
+                                                              "r2_range"}
     assert set(kinematic_model(ALL_OUTPUTS, RADARS).angle_outputs) == {n for n, k in kinds.items() if k == "angle"}
     assert [kinds[c] for c in INPUT_CHANNELS] == ["angular_rate"] * 3 + ["acceleration"] * 3
     with pytest.raises(ValueError, match="'foo'"):

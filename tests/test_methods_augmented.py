@@ -17,7 +17,7 @@ from smoothid.aircraft.smack import (
     smack_state_from_kinematics,
     smack_true_inputs,
 )
-from smoothid.consistency import CheckOptions, prepare
+from smoothid.check import CheckOptions, build_problem
 from smoothid.engine.identify import ProfiledCost, default_typical
 from smoothid.engine.smoother import rollout
 from smoothid.io import config_from_dict, read_record
@@ -30,7 +30,7 @@ OPTIONS = CheckOptions().identify
 def vsra():
     sim = vsra_case(seed=0)
     cfg = config_from_dict(tomllib.loads(sim.config_toml()))
-    problem = prepare(read_record(sim.data, cfg), cfg)
+    problem = build_problem(read_record(sim.data, cfg), cfg)
     return sim, problem
 
 

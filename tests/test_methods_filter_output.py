@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from smoothid.aircraft.simulate import DEFAULT_NOISE, vsra_case
-from smoothid.consistency import prepare
+from smoothid.check import build_problem
 from smoothid.engine.identify import IdentifyOptions
 from smoothid.engine.smoother import rollout
 from smoothid.io import config_from_dict, read_record
@@ -43,7 +43,7 @@ def _truth(sim, names):
 def noisy():
     sim = vsra_case(seed=3, duration=T_TO, missing_fraction=0.05)  # some radar samples missing
     cfg = _config(sim)
-    return sim, prepare(read_record(sim.data, cfg, t_from=T_FROM), cfg)
+    return sim, build_problem(read_record(sim.data, cfg, t_from=T_FROM), cfg)
 
 
 def _filter_kernels(problem):
@@ -96,7 +96,7 @@ def test_output_error_recovers_exact_errors_from_noise_free_model_data():
     # small positive noise levels for the weights (R must be positive): 1e-3 of the usual ones
     cfg = _config(sim, noise={c: 1e-3 * DEFAULT_NOISE.get(c, DEFAULT_NOISE.get(c.rpartition("_")[2]))
                               for c in sim.channels})
-    problem = prepare(read_record(sim.data, cfg, t_from=T_FROM), cfg)
+    problem = build_problem(read_record(sim.data, cfg, t_from=T_FROM), cfg)
     model, data = problem.model, problem.data
     # Outputs from the model's own discrete map: the model is exact for these data.
     theta = np.asarray(model.default_full_parameters()).copy()
@@ -111,7 +111,7 @@ def test_output_error_recovers_exact_errors_from_noise_free_model_data():
     for j, c in enumerate(problem.outputs):
         heading = c == "psi" or c.endswith("_bearing")
         df[c] = np.mod(y[:, j], 2 * np.pi) if heading else y[:, j]
-    problem = prepare(read_record(df, cfg), cfg)
+    problem = build_problem(read_record(df, cfg), cfg)
     res = identify_output_error(problem, OPTIONS)
     assert res.converged, res.message
     truth = _truth(sim, res.names)

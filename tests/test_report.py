@@ -12,7 +12,9 @@ import pandas as pd
 import pytest
 
 from smoothid.aircraft.simulate import vsra_case
-from smoothid.consistency import check
+from smoothid.aircraft.kinematic import model_for
+from smoothid.engine.status import Status
+from smoothid.check import check
 from smoothid.io import config_from_dict
 from smoothid.report import (
     available_figures,
@@ -40,28 +42,27 @@ def page(result):
 
 
 def _variant(result, *, outputs=None, record=None, engine=None, warnings=None):
-    """A shallow copy of a result with some outputs kept, or a replaced record/engine."""
-    res = copy.copy(result)
-    problem = copy.copy(result.problem)
-    res.problem = problem
+    """A copy of a result with some outputs kept, or a replaced record/engine."""
+    problem, changes = result.problem, {}
     if record is not None:
-        problem.record = record
+        problem = dataclasses.replace(problem, record=record)
     if engine is not None:
-        res.engine = engine
+        changes["engine"] = engine
     if warnings is not None:
-        res.warnings = warnings
+        changes["warnings"] = warnings
     if outputs is not None:
         idx = [result.problem.outputs.index(c) for c in outputs]
-        problem.outputs = tuple(outputs)
-        res.engine = dataclasses.replace(res.engine, outputs=res.engine.outputs[:, idx],
-                                         residuals=res.engine.residuals[:, idx])
-        res.residual_stats = result.residual_stats[result.residual_stats.channel.isin(outputs)]
+        spec = dataclasses.replace(problem.spec, outputs=tuple(outputs))
+        eng = changes.get("engine", result.engine)
+        changes["engine"] = dataclasses.replace(eng, outputs=eng.outputs[:, idx], residuals=eng.residuals[:, idx])
+        changes["residual_stats"] = result.residual_stats[result.residual_stats.channel.isin(outputs)]
         drop = [f"integrated.{c}" for c in result.problem.outputs if c not in outputs]
-        res.initial_check = result.initial_check.drop(columns=drop)
+        changes["initial_check"] = result.initial_check.drop(columns=drop)
         rec = problem.record
         keep = [c for c in rec.channels.columns if c in ("p", "q", "r", "ax", "ay", "az") or c in outputs]
-        problem.record = dataclasses.replace(rec, channels=rec.channels[keep])
-    return res
+        problem = dataclasses.replace(problem, model=model_for(spec),
+                                      record=dataclasses.replace(rec, channels=rec.channels[keep]))
+    return dataclasses.replace(result, problem=problem, **changes)
 
 
 def _images(html):
@@ -148,7 +149,7 @@ def test_no_warnings_says_none(result):
 
 
 def test_not_converged_is_prominent(result):
-    engine = dataclasses.replace(result.engine, converged=False, message="iteration limit <50> reached")
+    engine = dataclasses.replace(result.engine, status=Status.MAX_ITERATIONS, message="iteration limit <50> reached")
     html = render_report(_variant(result, outputs=("phi",), engine=engine, warnings=[]), dpi=40)
     assert "NOT converged" in html
     warn = html[html.index('class="warn"'):]

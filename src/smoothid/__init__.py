@@ -13,8 +13,14 @@ __all__ = ["check", "CheckResult", "__version__"]
 
 def __getattr__(name):
     # The application API is imported on first use, so that `import smoothid.io` stays light.
-    if name in ("check", "CheckResult"):
-        from smoothid import consistency
+    # `smoothid.check` is the package smoothid/check/, which is callable: smoothid.check(...)
+    # runs smoothid.check.check(...).
+    if name == "check":
+        import importlib
 
-        return getattr(consistency, name)
+        return importlib.import_module("smoothid.check")
+    if name == "CheckResult":
+        from smoothid.check import CheckResult
+
+        return CheckResult
     raise AttributeError(f"module 'smoothid' has no attribute {name!r}")

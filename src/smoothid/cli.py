@@ -18,6 +18,7 @@ from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from smoothid.errors import InputError
+from smoothid.methods import METHODS
 
 app = typer.Typer(
     add_completion=False,
@@ -26,6 +27,10 @@ app = typer.Typer(
 )
 err_console = Console(stderr=True)
 console = Console()
+
+
+#: --method choices, from the one registry of methods.
+MethodName = Enum("MethodName", {name.replace("-", "_"): name for name in METHODS}, type=str)
 
 
 class Strategy(str, Enum):
@@ -47,7 +52,7 @@ def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=F
                allow_truncated=False, strategy=None):
     from dataclasses import replace
 
-    from smoothid.consistency import CheckOptions, check
+    from smoothid.check import CheckOptions, check
     from smoothid.report.outputs import write_outputs
 
     options = CheckOptions()
@@ -104,8 +109,9 @@ def check_command(
     fmt: Optional[str] = typer.Option(None, "--format", help="csv, parquet, mat, ulog or dataflash."),
     t_from: Optional[float] = typer.Option(None, "--from", help="Start of the segment, s."),
     t_to: Optional[float] = typer.Option(None, "--to", help="End of the segment, s."),
-    method: str = typer.Option(
-        "smoothing", "--method", help="smoothing (default), augmented, smack, filter-error or output-error."
+    method: MethodName = typer.Option(
+        "smoothing", "--method",
+        help="; ".join(f"{m.name}: {m.summary}" for m in METHODS.values()) + ".",
     ),
     max_iterations: Optional[int] = typer.Option(None, "--max-iterations", min=0, help="Quasi-Newton iterations at most."),
     allow_truncated: bool = typer.Option(False, "--allow-truncated", help="Read a damaged log up to the damage."),
@@ -116,7 +122,7 @@ def check_command(
 ):
     """Identify sensor errors, reconstruct the flight path, write parameters.json, smoothed.csv, report.html."""
     try:
-        result, paths, elapsed = _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet,
+        result, paths, elapsed = _run_check(flight, config, estimate, out, fmt, t_from, t_to, method.value, quiet,
                                             max_iterations, allow_truncated, strategy.value if strategy else None)
     except InputError as exc:
         _fail(str(exc))

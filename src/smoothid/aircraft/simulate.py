@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from smoothid import channels as catalogue
 from smoothid.files import atomic_write_text
 from smoothid.aircraft.frames import G, body_rates, earth_to_body
 from smoothid.aircraft.kinematic import (
@@ -75,7 +76,6 @@ DEFAULT_NOISE = {
     "range": 3.0, "bearing": 2e-4, "elevation": 2e-4,
 }
 
-_HEADING_CHANNELS_SUFFIX = "_bearing"
 _FINE_HZ = 1000.0
 _GAUSS3_NODES = np.array([-math.sqrt(0.6), 0.0, math.sqrt(0.6)])
 _GAUSS3_WEIGHTS = np.array([5.0, 8.0, 5.0]) / 9.0
@@ -430,7 +430,7 @@ def simulate_flight(
     sigma = np.array([noise[c] for c in channels])
     meas = scale * true + bias + sigma * rng.standard_normal(true.shape)
     # Heading-type sensors report [0, 2 pi), the same branch as the model outputs.
-    heading = [i for i, c in enumerate(channels) if c == "psi" or c.endswith(_HEADING_CHANNELS_SUFFIX)]
+    heading = [i for i, c in enumerate(channels) if catalogue.channel(c).heading]
     meas[:, heading] = np.mod(meas[:, heading], 2.0 * np.pi)
     k_missing = int(round(missing_fraction * n))
     if k_missing:

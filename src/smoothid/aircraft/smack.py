@@ -32,15 +32,15 @@ constant states (Eq. 20) -- see :func:`smack_model` with ``constant_states`` and
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Mapping, Sequence
 
 import jax.numpy as jnp
 import numpy as np
 
 from smoothid.aircraft.frames import G, body_rates, earth_to_body, euler_rates
-from smoothid.aircraft.kinematic import INPUT_CHANNELS, input_parameter_names, kinematic_model
+from smoothid.aircraft.kinematic import INPUT_CHANNELS, KinematicSpec, input_parameter_names, kinematic_model
 from smoothid.engine.augment import augment_with_constant_states
+from smoothid.engine.cache import MODELS
 from smoothid.engine.model import Model
 
 __all__ = [
@@ -48,7 +48,7 @@ __all__ = [
     "SMACK_NOISES",
     "KINEMATIC_STATE_INDEX",
     "smack_model",
-    "cached_smack_model",
+    "smack_model_for",
     "initial_smack_state",
     "smack_true_inputs",
     "smack_state_from_kinematics",
@@ -142,10 +142,15 @@ def smack_model(
     return model
 
 
-@functools.lru_cache(maxsize=16)
-def cached_smack_model(outputs, radars, lever_arm, constant_states) -> Model:
-    """One SMACK model object per configuration (hashable arguments), so kernels are reused."""
-    return smack_model(outputs, radars=dict(radars), airdata_lever_arm=lever_arm, constant_states=constant_states)
+def smack_model_for(spec: KinematicSpec, constant_states: tuple[str, ...] = ()) -> Model:
+    """The SMACK model of the record a 9-state :class:`KinematicSpec` describes, one object per
+    (spec, constant states) so that its compiled kernels are reused."""
+    constant_states = tuple(constant_states)
+    return MODELS.get(
+        ("smack18", spec, constant_states),
+        lambda: smack_model(spec.outputs, radars=dict(spec.radars), airdata_lever_arm=spec.lever_arm,
+                            constant_states=constant_states),
+    )
 
 
 def _central_derivative(t, v):

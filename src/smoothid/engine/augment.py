@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .discretize import Discretization
+from .linalg import jacobi_inverse, symmetrize
 from .model import Model
 from .problem import Data, Weights
 from .smoother import SmootherSolution, _backward_information_filter, linearize
@@ -195,16 +196,6 @@ def restore_parameters(model: Model, names: Sequence[str], theta_full_aug, const
     return th
 
 
-def _jacobi_inverse(M):
-    """Inverse of a symmetric positive definite M whose diagonal spans many decades."""
-    d = jnp.sqrt(jnp.clip(jnp.diag(M), 1e-300, None))
-    Mn = M / jnp.outer(d, d)
-    Mn = 0.5 * (Mn + Mn.T)
-    inv_n = jnp.linalg.solve(Mn, jnp.eye(M.shape[0], dtype=M.dtype))
-    inv_n = 0.5 * (inv_n + inv_n.T)
-    return inv_n / jnp.outer(d, d)
-
-
 @partial(jax.jit, static_argnames=("model", "disc"))
 def initial_state_covariance(
     model: Model, disc: Discretization, theta_full, sol: SmootherSolution, data: Data, weights: Weights
@@ -226,4 +217,4 @@ def initial_state_covariance(
     A, G, H = linearize(model, disc, sol.xs, sol.w, theta_full, data)
     S, _, _, _ = _backward_information_filter(A, G, H, sol.nu, sol.w, weights)
     info = S[0] + weights.P0_inv
-    return _jacobi_inverse(0.5 * (info + info.T))
+    return jacobi_inverse(symmetrize(info))

@@ -22,20 +22,23 @@ scaled problems.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Literal, Sequence
 
 import jax.numpy as jnp
 import numpy as np
 
+from .cache import KERNELS
 from .discretize import Discretization
 from .gradient import parameter_prior_cost, profiled_gradient
 from .information import profiled_information
+from .linalg import psd_inverse
 from .model import Model
 from .problem import Data, Weights
 from .quasinewton import BFGSOptions, minimize_bfgs
-from .smoother import SmootherOptions, SmootherSolution, outputs_along, smooth
-from .uncertainty import ParameterStatistics, finite_difference_hessian, parameter_statistics
+from .result import IdentificationResult, no_statistics
+from .smoother import SmootherOptions, SmootherSolution, smooth
+from .uncertainty import finite_difference_hessian, parameter_statistics
 
 __all__ = ["IdentifyOptions", "IdentificationResult", "identify", "ProfiledCost"]
 
@@ -76,65 +79,6 @@ class IdentifyOptions:
     strategy: Literal["joint", "nested"] = "joint"
 
 
-@dataclass
-class IdentificationResult:
-    """Everything needed to judge and use an identification.
-
-    Arrays are NumPy; ``N`` samples, ``n`` states, ``q`` noises, ``m`` outputs, ``k`` free
-    parameters. Residuals and outputs are NaN where the measurement is missing.
-    """
-
-    model: Model
-    names: tuple[str, ...]
-    estimates: np.ndarray  # (k,)
-    stderr: np.ndarray  # (k,)
-    correlation: np.ndarray  # (k, k)
-    covariance: np.ndarray  # (k, k)
-    theta_full: np.ndarray  # (P,)
-    initial_theta_full: np.ndarray  # (P,)
-    time: np.ndarray  # (N,)
-    states: np.ndarray  # (N, n)
-    noise: np.ndarray  # (N-1, q)
-    costates: np.ndarray  # (N, n)
-    outputs: np.ndarray  # (N, m) model outputs E h + b
-    residuals: np.ndarray  # (N, m)
-    cost: float
-    cost_history: list[float]
-    gradient: np.ndarray  # (k,) natural units
-    gradient_norm: float  # inf-norm of the scaled gradient
-    iterations: int
-    smoothings: int
-    smoother_iterations: int
-    converged: bool
-    message: str
-    warnings: list[str] = field(default_factory=list)
-    compile_time: float = 0.0
-    run_time: float = 0.0
-    condition_number: float = float("nan")
-    passes: int = 0  # backward-forward sweeps (smoother) or filter runs, sensitivities included
-    state_dimension: int = 0  # the largest state dimension solved
-    method: str = "smoothing"
-
-    @property
-    def full_names(self) -> tuple[str, ...]:
-        return self.model.full_parameter_names
-
-    def value(self, name: str) -> float:
-        return float(self.theta_full[self.full_names.index(name)])
-
-    def summary(self) -> str:
-        lines = [
-            f"{'converged' if self.converged else 'NOT converged'}: {self.message}",
-            f"cost {self.cost:.6g} after {self.iterations} iterations, {self.smoothings} smoothings "
-            f"({self.smoother_iterations} smoother iterations); compile {self.compile_time:.2f} s, "
-            f"run {self.run_time:.2f} s",
-        ]
-        for name, v, s in zip(self.names, self.estimates, self.stderr):
-            lines.append(f"  {name:>20s} = {v: .6e} +- {s:.2e}")
-        lines += [f"warning: {w}" for w in self.warnings]
-        return "\n".join(lines)
-
-
 def default_typical(model: Model, weights: Weights, theta_full) -> np.ndarray:
     """Typical size (P,) of a change of each full parameter, for scaling (module docstring)."""
     p, m = model.p, model.m
@@ -167,21 +111,22 @@ class ProfiledCost:
         theta_j = jnp.asarray(self.theta_base)
         # Compiled kernels are kept on the model, keyed by everything that shapes them, so a
         # second identification of the same kind of problem compiles nothing.
-        key = ("aot", disc, smoother_options, data.N, tuple(x0.shape), tuple(w.shape))
-        if key not in model._cache:
+        shapes = (data.N, data.z.shape[1], tuple(x0.shape), tuple(w.shape))
+
+        def build_smoother():
             smooth_c = smooth.lower(
                 model, disc, smoother_options, theta_j, data, weights, x0, w, jnp.asarray(-1.0)
             ).compile()
-            sol_shape = smooth_c.out_info
-            grad_c = profiled_gradient.lower(model, disc, theta_j, sol_shape, data, weights).compile()
-            model._cache[key] = (smooth_c, grad_c)
-        self._smooth, self._grad = model._cache[key]
-        info_key = key + ("information", tuple(int(i) for i in self.free))
-        if info_key not in model._cache:
-            model._cache[info_key] = profiled_information.lower(
-                model, disc, info_key[-1], theta_j, smooth_c.out_info, data, weights
-            ).compile()
-        self._info = model._cache[info_key]
+            grad_c = profiled_gradient.lower(model, disc, theta_j, smooth_c.out_info, data, weights).compile()
+            return smooth_c, grad_c
+
+        self._smooth, self._grad = KERNELS.get(("nested", model, disc, smoother_options, shapes), build_smoother)
+        free_t = tuple(int(i) for i in self.free)
+        self._info = KERNELS.get(
+            ("information", model, disc, free_t, shapes),
+            lambda: profiled_information.lower(model, disc, free_t, theta_j, self._smooth.out_info, data,
+                                               weights).compile(),
+        )
         self.compile_time = time.perf_counter() - t0
         #: relative tolerance of the next smoothings (see ``identify``); tight by default
         self.rtol = smoother_options.rtol
@@ -247,13 +192,6 @@ def free_indices(model: Model, estimate) -> np.ndarray:
     return np.array([names_all.index(e) for e in estimate], dtype=int)
 
 
-def _positive_definite_inverse(Hm):
-    vals, vecs = np.linalg.eigh(0.5 * (Hm + Hm.T))
-    floor = 1e-8 * max(np.max(np.abs(vals)), 1e-300)
-    vals = np.maximum(np.abs(vals), floor)
-    return (vecs / vals) @ vecs.T
-
-
 def identify(
     model: Model,
     data: Data,
@@ -299,9 +237,9 @@ def identify(
     H0 = None
     if options.initial_hessian == "finite-difference" and len(free):
         H_fd = finite_difference_hessian(lambda s: cost(s)[1], s0, np.full(len(free), 1e-3), central=False, g0=g0)
-        H0 = _positive_definite_inverse(H_fd)
+        H0 = psd_inverse(H_fd)
     elif options.initial_hessian == "gauss-newton" and len(free):
-        H0 = _positive_definite_inverse(cost.information_scaled(theta0_j, sol0))
+        H0 = psd_inverse(cost.information_scaled(theta0_j, sol0))
     if progress and H0 is not None:
         progress("initial Hessian", 0, f0)
 
@@ -335,8 +273,7 @@ def identify(
     warnings: list[str] = []
     if not bool(sol_opt.converged):
         warnings.append("the smoother did not reach its tolerance at the optimum")
-    stats = ParameterStatistics(np.full((len(free),) * 2, np.nan), np.full(len(free), np.nan),
-                                np.full((len(free),) * 2, np.nan), float("nan"))
+    stats = no_statistics(len(free))
     if options.uncertainty != "none" and len(free):
         if options.uncertainty == "finite-difference":
             sigma_s = np.sqrt(np.clip(np.diag(qn.H), 1e-16, None))
@@ -350,44 +287,17 @@ def identify(
         else:
             H_unc = cost.information_scaled(theta_opt_j, sol_opt)
         stats = parameter_statistics(H_unc, typ, list(estimate))
-        warnings += stats.warnings
         if progress:
             progress("uncertainty", qn.iterations, f_opt)
 
-    theta_opt = np.asarray(theta_opt_j)
-    xs = np.asarray(sol_opt.xs)
-    y = np.asarray(outputs_along(model, sol_opt.xs, data.u, theta_opt_j, data.t))
-    mask = np.asarray(data.mask)
-    nu = np.where(mask, np.asarray(sol_opt.nu), np.nan)
     total = time.perf_counter() - t_start
-    return IdentificationResult(
-        model=model,
-        names=tuple(estimate),
-        estimates=theta_opt[free],
-        stderr=stats.stderr,
-        correlation=stats.correlation,
-        covariance=stats.covariance,
-        theta_full=theta_opt,
-        initial_theta_full=theta0,
-        time=np.asarray(data.t),
-        states=xs,
-        noise=np.asarray(sol_opt.w),
-        costates=np.asarray(sol_opt.lam),
-        outputs=y,
-        residuals=nu,
-        cost=f_opt,
-        cost_history=qn.f_history,
-        gradient=g_opt_full[free],
-        gradient_norm=float(np.max(np.abs(g_scaled))) if len(free) else 0.0,
-        iterations=qn.iterations,
-        smoothings=cost.smoothings,
-        smoother_iterations=cost.smoother_iterations,
-        converged=bool(qn.converged),
-        message=qn.message,
-        warnings=warnings,
-        compile_time=cost.compile_time,
-        run_time=total - cost.compile_time,
-        condition_number=stats.condition_number,
-        passes=cost.passes,
-        state_dimension=model.n,
+    return IdentificationResult.build(
+        model=model, data=data, names=estimate, theta_full=np.asarray(theta_opt_j), initial_theta_full=theta0,
+        states=sol_opt.xs, noise=sol_opt.w, costates=sol_opt.lam, cost=f_opt, cost_history=qn.f_history,
+        statistics=stats, status=qn.status, message=qn.message, gradient=g_opt_full[free],
+        gradient_norm=float(np.max(np.abs(g_scaled))) if len(free) else 0.0, warnings=warnings,
+        stats=dict(iterations=qn.iterations, smoothings=cost.smoothings, smoother_iterations=cost.smoother_iterations,
+                   passes=cost.passes, state_dimension=model.n, compile_time=cost.compile_time,
+                   run_time=total - cost.compile_time),
+        method="smoothing",
     )

@@ -29,11 +29,16 @@ import numpy as np
 
 from .discretize import Discretization
 from .gradient import parameter_prior_cost
-from .identify import IdentificationResult, IdentifyOptions, free_indices
+from .cache import KERNELS
+from .identify import IdentifyOptions, free_indices
+from .linalg import symmetrize
 from .linear import gram, multi_rhs_smooth
 from .model import Model
 from .problem import Data, Weights
-from .smoother import discrete_map, outputs_along, residuals, rollout, smoothing_cost
+from .quasinewton import precision_status
+from .result import IdentificationResult
+from .smoother import discrete_map, residuals, rollout, smoothing_cost
+from .status import Status
 from .uncertainty import parameter_statistics
 
 __all__ = ["identify_joint"]
@@ -85,7 +90,7 @@ def _iteration(model: Model, disc: Discretization, free: tuple, max_halvings: in
     Gm = gram(dX, V, H, weights.R_inv, weights.P0_inv, Rho, E0)
     Th = weights.Theta_inv[jnp.ix_(idx, idx)]
     M = Gm[1:, 1:] + Th
-    M = 0.5 * (M + M.T)
+    M = symmetrize(M)
     g = Gm[1:, 0] + (weights.Theta_inv @ (theta_full - weights.theta0))[idx]
     d_theta = -jnp.linalg.solve(M, g)
     # Predicted decrease: the state part (A8 with theta fixed) plus the parameter part.
@@ -140,14 +145,13 @@ def identify_joint(
     w = jnp.zeros((data.N - 1, model.q)) if w_start is None else jnp.asarray(w_start, dtype=float)
     disc = options.discretization
     halvings = options.smoother.max_halvings
-    key = ("joint-aot", disc, free, halvings, data.N, tuple(x0.shape), tuple(w.shape))
+    shapes = (data.N, data.z.shape[1], tuple(x0.shape), tuple(w.shape))
     t0 = time.perf_counter()
-    if key not in model._cache:
-        model._cache[key] = _iteration.lower(model, disc, free, halvings, theta, x0, w, data, weights).compile()
-    step = model._cache[key]
+    step = KERNELS.get(("joint", model, disc, free, halvings, shapes),
+                       lambda: _iteration.lower(model, disc, free, halvings, theta, x0, w, data, weights).compile())
     compile_time = time.perf_counter() - t0
 
-    history, message, converged = [], "maximum number of iterations reached", False
+    history, status = [], Status.MAX_ITERATIONS
     it = 0
     sweeps = 0
     out = None
@@ -159,13 +163,12 @@ def identify_joint(
         if progress:
             progress("iteration", it, J)
         if pred <= options.bfgs.decrement_tol:
-            converged, message = True, "expected further decrease of the cost below decrement_tol"
+            status = Status.DECREMENT
             break
         if it == options.bfgs.max_iterations:
             break
         if not bool(out["accepted"]):
-            message = "line search could not decrease the cost (at the limit of precision)"
-            converged = pred <= 1e3 * options.bfgs.decrement_tol
+            status = precision_status(pred, options.bfgs.decrement_tol)
             break
         a = float(out["alpha"])
         theta = theta.at[jnp.asarray(free)].add(a * out["d_theta"])
@@ -173,22 +176,15 @@ def identify_joint(
         w = w + a * out["dw"]
 
     M = np.asarray(out["M"])
-    typical = np.ones(len(free))
-    stats = parameter_statistics(M, typical, list(estimate))
-    theta_np = np.asarray(theta)
-    xs = np.asarray(out["xs"])
-    y = np.asarray(outputs_along(model, out["xs"], data.u, theta, data.t))
-    mask = np.asarray(data.mask)
+    stats = parameter_statistics(M, np.ones(len(free)), list(estimate))
     g = np.asarray(out["g"])
     total = time.perf_counter() - t_start
-    return IdentificationResult(
-        model=model, names=tuple(estimate), estimates=theta_np[list(free)], stderr=stats.stderr,
-        correlation=stats.correlation, covariance=stats.covariance, theta_full=theta_np,
-        initial_theta_full=theta_initial, time=np.asarray(data.t), states=xs, noise=np.asarray(w),
-        costates=np.asarray(out["lam"]), outputs=y, residuals=np.where(mask, np.asarray(out["nu"]), np.nan),
-        cost=float(out["J"]), cost_history=history, gradient=g,
-        gradient_norm=float(np.max(np.abs(g * np.sqrt(np.clip(np.diag(stats.covariance), 0, None))))) if len(free) else 0.0,
-        iterations=it, smoothings=sweeps, smoother_iterations=sweeps, converged=converged, message=message,
-        warnings=list(stats.warnings), compile_time=compile_time, run_time=total - compile_time,
-        condition_number=stats.condition_number, passes=sweeps, state_dimension=model.n, method="smoothing-joint",
+    gnorm = float(np.max(np.abs(g * np.sqrt(np.clip(np.diag(stats.covariance), 0, None))))) if len(free) else 0.0
+    return IdentificationResult.build(
+        model=model, data=data, names=estimate, theta_full=np.asarray(theta), initial_theta_full=theta_initial,
+        states=out["xs"], noise=w, costates=out["lam"], cost=float(out["J"]), cost_history=history,
+        statistics=stats, status=status, gradient=g, gradient_norm=gnorm,
+        stats=dict(iterations=it, smoothings=sweeps, smoother_iterations=sweeps, passes=sweeps,
+                   state_dimension=model.n, compile_time=compile_time, run_time=total - compile_time),
+        method="smoothing-joint",
     )

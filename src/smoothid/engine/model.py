@@ -17,7 +17,7 @@ estimated is chosen per problem, not here.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import jax.numpy as jnp
@@ -48,7 +48,8 @@ class Model:
         parameter_typical: typical size of a change of each model parameter, used only to
             scale the optimisation (default ``max(|default|, 1) * 1e-2``).
 
-    Models compare by identity so that compiled kernels can be cached per model.
+    Models compare by identity, so that compiled kernels can be cached per model object
+    (:mod:`smoothid.engine.cache`).
     """
 
     states: tuple[str, ...]
@@ -62,7 +63,6 @@ class Model:
     parameter_defaults: tuple[float, ...] | None = None
     parameter_typical: tuple[float, ...] | None = None
     name: str = "model"
-    _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
         for label, names in (

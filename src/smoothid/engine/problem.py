@@ -20,13 +20,16 @@ what lets a missing sample of one channel simply drop out of the update.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Data", "Weights", "make_data", "make_weights"]
+from .linalg import symmetrize
+from .model import Model
+
+__all__ = ["Data", "Weights", "Problem", "make_data", "make_weights"]
 
 
 @jax.tree_util.register_dataclass
@@ -130,7 +133,7 @@ def make_weights(model, *, R, Q=None, x0=None, P0_inv=None, theta0=None, Theta_i
     if np.any(R <= 0):
         raise ValueError("output noise variances R must be positive")
     Qm = square(Q, q, None)
-    Qm = 0.5 * (Qm + Qm.T)
+    Qm = symmetrize(Qm)
     vals, vecs = np.linalg.eigh(Qm) if q else (np.zeros(0), np.zeros((0, 0)))
     if q and vals.min() < -1e-12 * max(vals.max(), 1e-300):
         raise ValueError("process noise covariance Q must be positive semi-definite")
@@ -145,3 +148,46 @@ def make_weights(model, *, R, Q=None, x0=None, P0_inv=None, theta0=None, Theta_i
         theta0=jnp.asarray(model.default_full_parameters() if theta0 is None else theta0, dtype=float),
         Theta_inv=jnp.asarray(square(Theta_inv, P, None)),
     )
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """One identification problem: what every method of :mod:`smoothid.methods` solves.
+
+    Attributes:
+        model: the model (Eqs. 1, 2).
+        data, weights: the record and the weights of Eq. (3).
+        estimate: names from ``model.full_parameter_names`` to estimate; the rest are held.
+        x0: (n,) start of the initial state.
+        theta: (P,) start of the full parameters; None starts at ``weights.theta0``.
+        w: (N-1, q) start of the process noise; None starts at zero.
+    """
+
+    model: Model
+    data: Data
+    weights: Weights
+    estimate: tuple[str, ...]
+    x0: np.ndarray
+    theta: np.ndarray | None = None
+    w: np.ndarray | None = None
+
+    def start(self):
+        """``(theta (P,), x0 (n,), w (N-1, q))``, the defaults filled in."""
+        theta = np.asarray(self.weights.theta0 if self.theta is None else self.theta, dtype=float)
+        w = np.zeros((self.data.N - 1, self.model.q)) if self.w is None else np.asarray(self.w, dtype=float)
+        return theta, np.asarray(self.x0, dtype=float), w
+
+    def warm(self, result) -> "Problem":
+        """The same problem started where an earlier identification ended."""
+        return replace(self, x0=np.asarray(result.states[0]), theta=np.asarray(result.theta_full),
+                       w=np.asarray(result.noise))
+
+    def sigma(self, channel: str) -> float:
+        """Noise standard deviation of an output (from R) or of a process noise (from Q)."""
+        m = self.model
+        if channel in m.outputs:
+            return float(1.0 / np.sqrt(np.asarray(self.weights.R_inv)[m.outputs.index(channel)]))
+        if channel in m.noises:
+            i = m.noises.index(channel)
+            return float(np.sqrt(np.asarray(self.weights.Q)[i, i]))
+        raise KeyError(f"{channel!r} is neither an output nor a process noise of model {m.name!r}")

@@ -18,7 +18,10 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["BFGSOptions", "QuasiNewtonResult", "bfgs_inverse_update", "minimize_bfgs"]
+from .linalg import symmetrize
+from .status import Status
+
+__all__ = ["BFGSOptions", "QuasiNewtonResult", "bfgs_inverse_update", "minimize_bfgs", "precision_status"]
 
 
 @dataclass(frozen=True)
@@ -51,10 +54,14 @@ class QuasiNewtonResult:
     H: np.ndarray
     iterations: int
     evaluations: int
-    converged: bool
+    status: Status
     message: str
     f_history: list = field(default_factory=list)
     gnorm_history: list = field(default_factory=list)
+
+    @property
+    def converged(self) -> bool:
+        return self.status.converged
 
 
 def bfgs_inverse_update(H, p, q):
@@ -72,7 +79,7 @@ def bfgs_inverse_update(H, p, q):
         return H
     Hq = H @ q
     H_new = H + (1.0 + float(q @ Hq) / pq) * np.outer(p, p) / pq - (np.outer(p, Hq) + np.outer(Hq, p)) / pq
-    return 0.5 * (H_new + H_new.T)
+    return symmetrize(H_new)
 
 
 def _cubic_min(a, fa, ga, b, fb, gb):
@@ -173,17 +180,16 @@ def minimize_bfgs(
     f = float(f)
     g = np.asarray(g, dtype=float)
     f_hist, gn_hist = [f], [float(np.max(np.abs(g))) if k else 0.0]
-    message = "maximum number of iterations reached"
-    converged = False
+    status = Status.MAX_ITERATIONS
     it = 0
 
     def decrement(Hm, gv):
         return 0.5 * float(gv @ Hm @ gv)
 
     if k == 0:
-        return QuasiNewtonResult(x, f, g, H, 0, evals, True, "no free parameters", f_hist, gn_hist)
+        return QuasiNewtonResult(x, f, g, H, 0, evals, Status.GRADIENT, "no free parameters", f_hist, gn_hist)
     if gn_hist[-1] <= options.gtol:
-        return QuasiNewtonResult(x, f, g, H, 0, evals, True, "gradient norm below gtol", f_hist, gn_hist)
+        return QuasiNewtonResult(x, f, g, H, 0, evals, Status.GRADIENT, Status.GRADIENT.value, f_hist, gn_hist)
 
     for it in range(1, options.max_iterations + 1):
         d = -H @ g
@@ -194,8 +200,7 @@ def minimize_bfgs(
         evals += ne
         if not ok:
             it -= 1
-            message = "line search could not decrease the cost (at the limit of precision)"
-            converged = decrement(H, g) <= 1e3 * options.decrement_tol
+            status = precision_status(decrement(H, g), options.decrement_tol)
             break
         p = alpha * d
         q = g_new - g
@@ -209,12 +214,18 @@ def minimize_bfgs(
         if callback is not None:
             callback(it, f, gn_hist[-1])
         if decrement(H, g) <= options.decrement_tol:
-            converged, message = True, "expected further decrease of the cost below decrement_tol"
+            status = Status.DECREMENT
             break
         if gn_hist[-1] <= options.gtol:
-            converged, message = True, "gradient norm below gtol"
+            status = Status.GRADIENT
             break
         if np.max(np.abs(p)) <= options.xtol and abs(df) <= options.ftol * max(1.0, abs(f)):
-            converged, message = True, "parameter and cost changes below xtol and ftol"
+            status = Status.STEP
             break
-    return QuasiNewtonResult(x, f, g, H, it, evals, converged, message, f_hist, gn_hist)
+    return QuasiNewtonResult(x, f, g, H, it, evals, status, status.value, f_hist, gn_hist)
+
+
+def precision_status(decrement: float, decrement_tol: float) -> Status:
+    """Status when no step lowers the cost any more: converged if the expected further decrease
+    is within a thousand times the tolerance (the cost is then flat to rounding)."""
+    return Status.PRECISION if decrement <= 1e3 * decrement_tol else Status.LINE_SEARCH

@@ -37,6 +37,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from .cache import KERNELS
 from .discretize import Discretization, make_discrete_map
 from .model import Model, wrap_angle
 from .problem import Data, Weights
@@ -101,10 +102,7 @@ class SmootherSolution:
 
 def discrete_map(model: Model, disc: Discretization):
     """The discrete map of ``model`` under ``disc``, cached on the model (Eq. A1)."""
-    key = ("f_d", disc)
-    if key not in model._cache:
-        model._cache[key] = make_discrete_map(model.dynamics, disc)
-    return model._cache[key]
+    return KERNELS.get(("f_d", model, disc), lambda: make_discrete_map(model.dynamics, disc))
 
 
 def rollout(model: Model, disc: Discretization, x0, w, theta_full, data: Data):

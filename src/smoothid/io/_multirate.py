@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from smoothid.errors import InputError
-from smoothid.io.channels import INPUTS
+from smoothid.channels import INPUTS
 from smoothid.io.config import Config
 from smoothid.io.record import FlightRecord, finish
 from smoothid.io.units import si_factor
@@ -66,6 +66,22 @@ class Stream:
     t: np.ndarray
     v: np.ndarray
     invalid: list[tuple[str, np.ndarray]] = field(default_factory=list)
+
+
+def gnss_velocity_streams(config: Config, t, vn, ve, vd, invalid, notes: list[str], speed=None, course=None
+                          ) -> list[Stream]:
+    """The receiver's velocity in the form ``[gnss] velocity`` asks for: ``vn ve vd`` or
+    ``gs course vd``. ``speed``/``course`` (rad) are the receiver's own ground speed and course
+    where the log has them; otherwise they are computed from ``vn``, ``ve`` (and the other
+    way round). Only one form is returned, so no information is counted twice."""
+    if config.gnss.velocity == "speed-course":
+        if speed is None or course is None:
+            speed, course = np.hypot(vn, ve), np.mod(np.arctan2(ve, vn), 2.0 * np.pi)
+            notes.append("gs and course computed from the logged north and east velocities ([gnss] velocity)")
+        return [Stream("gs", t, speed, invalid), Stream("course", t, course, invalid), Stream("vd", t, vd, invalid)]
+    if vn is None or ve is None:
+        vn, ve = speed * np.cos(course), speed * np.sin(course)
+    return [Stream("vn", t, vn, invalid), Stream("ve", t, ve, invalid), Stream("vd", t, vd, invalid)]
 
 
 def log_mappings(config: Config, source: str, kind: str) -> list[tuple[str, str, str, float]]:

@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from smoothid.errors import InputError
-from smoothid.io.channels import INPUTS
+from smoothid.channels import INPUTS
 from smoothid.io.config import Config
 from smoothid.io.record import FlightRecord, _fmt_t, finish
 from smoothid.io.units import parse_header, si_factor

@@ -26,6 +26,7 @@ Every key is optional and unknown keys are rejected. Example::
 
     [gnss]
     reference = [52.1, 4.3, 12.0]       # lat deg, lon deg, alt m
+    velocity = "ned"                    # or "speed-course" (gs, course, vd) for autopilot logs
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ from pydantic import (
 )
 
 from smoothid.errors import InputError
-from smoothid.io.channels import INPUTS, known_channels, radar_channels
+from smoothid.channels import INPUTS, known_channels, radar_channels
 from smoothid.io.units import check_unit
 
 __all__ = [
@@ -127,9 +128,14 @@ class SegmentSection(_Section):
 
 
 class GnssSection(_Section):
-    """``[gnss]``: tangent-plane reference; the first fix when absent."""
+    """``[gnss]``: tangent-plane reference (the first fix when absent) and which form of the
+    receiver's velocity autopilot logs give: ``"ned"`` (vn, ve, vd; the default) or
+    ``"speed-course"`` (gs, course, vd: ground speed and course over ground, the form
+    ArduPilot logs natively). Never both: they carry the same information, and using both
+    would count it twice."""
 
     reference: _Vec3 | None = None  # lat deg, lon deg, alt m
+    velocity: Literal["ned", "speed-course"] = "ned"
 
     @field_validator("reference")
     @classmethod
@@ -245,7 +251,7 @@ _SECTION_KEYS = {
     "estimate": ("parameters",),
     "airdata": ("lever_arm",),
     "segment": ("from", "to", "auto"),
-    "gnss": ("reference",),
+    "gnss": ("reference", "velocity"),
 }
 _NAMED_KEYS = {"radars": ("position",), "channels": ("column", "unit", "sign", "scale")}
 _VEC3_KEYS = {
@@ -264,7 +270,6 @@ _TYPE_WORDS = {
     "model_attributes_type": "expected a table",
     "dict_type": "expected a table",
     "tuple_type": "expected a list",
-    "literal_error": "expected 1 or -1",
     "missing": "is required",
 }
 
@@ -306,6 +311,8 @@ def _describe(err: Mapping) -> str:
     if typ == "missing":
         return f"{prefix}key '{key}' is required"
     text = _TYPE_WORDS.get(typ)
+    if typ == "literal_error" and "expected" in err.get("ctx", {}):
+        text = f"expected {err['ctx']['expected']}"
     if text is None:
         text = err["msg"][0].lower() + err["msg"][1:]
         text = text.replace("value error, ", "")

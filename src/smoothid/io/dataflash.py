@@ -8,10 +8,11 @@ else from the defaults below. Instance 0 of multi-instance messages (field ``I``
 PX4 sdlog2 (time: the preceding ``TIME.StartTime``, s since boot):
     IMU GyroX/Y/Z (rad/s), AccX/Y/Z (m/s^2) -> p q r ax ay az (the grid);
     ATT Roll/Pitch/Yaw (rad) -> phi theta psi; GPS Lat/Lon/Alt (Fix >= 3) -> x y h,
-    VelN/VelE/VelD -> vn ve vd; SENS BaroAlt -> h_baro; AIRS TrueSpeed -> V.
+    VelN/VelE/VelD -> vn ve vd (or gs course vd, ``[gnss] velocity = "speed-course"``); SENS BaroAlt -> h_baro; AIRS TrueSpeed -> V.
 ArduPilot (time: ``TimeUS``):
     IMU GyrX/Y/Z, AccX/Y/Z -> p q r ax ay az (the grid); ATT Roll/Pitch/Yaw (deg) -> phi theta
-    psi; GPS Lat/Lng/Alt (Status >= 3) -> x y h, Spd/GCrs/VZ -> vn ve vd; BARO Alt -> h_baro;
+    psi; GPS Lat/Lng/Alt (Status >= 3) -> x y h, Spd/GCrs/VZ -> vn ve vd (or gs course vd with
+    ``[gnss] velocity = "speed-course"``); BARO Alt -> h_baro;
     ARSP Airspeed -> V; AOA AOA/SSA (deg) -> alpha beta; onboard biases from XKF1 GX/GY/GZ
     (deg/s) + XKF2 AX/AY/AZ (m/s^2), else NKF1 + NKF2 AZbias, else EKF1 + EKF2 AZ1bias.
 
@@ -28,7 +29,7 @@ import pandas as pd
 
 from smoothid.errors import InputError
 from smoothid.io._geo import geodetic_to_local, wrap_2pi
-from smoothid.io._multirate import Stream, assemble, log_mappings, quiet
+from smoothid.io._multirate import Stream, assemble, gnss_velocity_streams, log_mappings, quiet
 from smoothid.io.config import Config
 from smoothid.io.record import ESTIMATED_ATTITUDE_NOTE, FlightRecord
 from smoothid.io.units import _factor
@@ -286,10 +287,10 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
         streams += _gnss(g, fix, "Lon" if px4 else "Lng", config, notes)
         inv = [("no 3D GNSS fix", g[fix] < 3)]
         if px4:
-            vn, ve, vd = g["VelN"], g["VelE"], g["VelD"]
-        else:
-            vn, ve, vd = g["Spd"] * np.cos(g["GCrs"]), g["Spd"] * np.sin(g["GCrs"]), g["VZ"]
-        streams += [Stream("vn", g["t"], vn, inv), Stream("ve", g["t"], ve, inv), Stream("vd", g["t"], vd, inv)]
+            streams += gnss_velocity_streams(config, g["t"], g["VelN"], g["VelE"], g["VelD"], inv, notes)
+        else:  # ArduPilot logs ground speed and course over ground (GCrs, rad after conversion)
+            streams += gnss_velocity_streams(config, g["t"], None, None, g["VZ"], inv, notes,
+                                             speed=g["Spd"], course=wrap_2pi(g["GCrs"]))
     baro = "SENS" if px4 else "BARO"
     if baro in data:
         streams.append(Stream("h_baro", data[baro]["t"], data[baro]["BaroAlt" if px4 else "Alt"]))

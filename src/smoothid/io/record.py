@@ -1,26 +1,25 @@
-"""FlightRecord, the one thing every reader returns, and ``read_record`` which dispatches.
+"""FlightRecord, the one thing every reader returns, and :func:`finish`, its one constructor.
 
 Readers hand their data to :func:`finish`, which applies the segment, checks what every record
-must satisfy and accounts for every sample in ``counts``.
+must satisfy and accounts for every sample in ``counts``. Dispatching a file to its reader is
+:mod:`smoothid.io.read`'s job, so this module imports no reader.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from smoothid.errors import InputError
-from smoothid.io.channels import CANONICAL, INPUTS
+from smoothid.channels import CANONICAL, INPUTS
 from smoothid.io.config import Config
 
 __all__ = [
     "FlightRecord",
-    "read_record",
-    "FORMATS",
+    "finish",
     "MIN_SAMPLES",
     "AIRBORNE_HEIGHT",
     "AIRBORNE_SPEED",
@@ -42,15 +41,6 @@ AIRBORNE_HEIGHT = 1.0  # m
 AIRBORNE_SPEED = 1.0  # m/s
 AIRBORNE_MARGIN = 5.0  # s
 
-#: format name -> file name endings that select it.
-FORMATS: dict[str, tuple[str, ...]] = {
-    "csv": (".csv", ".txt"),
-    "parquet": (".parquet", ".pq"),
-    "mat": (".mat",),
-    "ulog": (".ulg",),
-    "dataflash": (".bin", ".px4log"),
-}
-_FORMAT_ALIASES = {"bin": "dataflash", "px4log": "dataflash", "ulg": "ulog", "pq": "parquet"}
 
 
 @dataclass(eq=False)
@@ -241,75 +231,3 @@ def finish(
         elif len(biases) < len(onboard_biases):
             notes.append(f"onboard biases: {len(biases)} of {len(onboard_biases)} estimates fall in the segment")
     return FlightRecord(source=source, time=t, channels=frame, counts=counts, onboard_biases=biases, notes=notes)
-
-
-def _detect_format(path: Path, fmt: str | None) -> str:
-    if fmt is not None:
-        f = _FORMAT_ALIASES.get(fmt.lower(), fmt.lower())
-        if f not in FORMATS:
-            raise InputError(f"{path}: unknown format '{fmt}' (expected one of {', '.join(FORMATS)})")
-        return f
-    name = path.name.lower()
-    for f, endings in FORMATS.items():
-        if name.endswith(endings):
-            return f
-    allowed = ", ".join(e for es in FORMATS.values() for e in es)
-    raise InputError(f"{path}: cannot tell the format from the file name (expected one of {allowed}, or pass a format)")
-
-
-def read_record(
-    source: str | Path | pd.DataFrame,
-    config: Config | None = None,
-    format: str | None = None,  # noqa: A002 - the public name the CLI uses
-    t_from: float | None = None,
-    t_to: float | None = None,
-    *,
-    allow_truncated: bool = False,
-) -> FlightRecord:
-    """Read flight data into a :class:`FlightRecord`.
-
-    Args:
-        source: a file (csv, parquet, mat, ulg, bin, px4log) or a DataFrame laid out like a CSV.
-        config: the configuration (``[channels]``, ``[radars]``, ``[segment]``, ``[gnss]``).
-        format: overrides the choice by file name: csv, parquet, mat, ulog, dataflash.
-        t_from, t_to: segment bounds in s; override ``[segment]``. With neither, autopilot
-            logs get the automatic airborne segment unless ``[segment] auto = false``.
-        allow_truncated: read a truncated or partly corrupt log up to the damage (with a note)
-            instead of raising InputError.
-
-    Raises:
-        InputError: naming the file and the column, variable or message at fault.
-    """
-    config = config if config is not None else Config()
-    if isinstance(source, pd.DataFrame):
-        from smoothid.io.csv import read_dataframe
-
-        return read_dataframe(source, config, t_from=t_from, t_to=t_to)
-    path = Path(source)
-    if not path.exists():
-        raise InputError(f"{source}: file not found")
-    if not path.is_file():
-        raise InputError(f"{source}: not a file")
-    fmt = _detect_format(path, format)
-    if path.stat().st_size == 0:
-        raise InputError(f"{source}: empty file")
-    kw = dict(t_from=t_from, t_to=t_to)
-    if fmt == "csv":
-        from smoothid.io.csv import read_csv
-
-        return read_csv(path, config, **kw)
-    if fmt == "parquet":
-        from smoothid.io.parquet import read_parquet
-
-        return read_parquet(path, config, **kw)
-    if fmt == "mat":
-        from smoothid.io.mat import read_mat
-
-        return read_mat(path, config, **kw)
-    if fmt == "ulog":
-        from smoothid.io.ulog import read_ulog
-
-        return read_ulog(path, config, allow_truncated=allow_truncated, **kw)
-    from smoothid.io.dataflash import read_dataflash
-
-    return read_dataflash(path, config, allow_truncated=allow_truncated, **kw)

@@ -8,7 +8,10 @@ sensor_combined gyro_rad[0..2]          p q r (rad/s) -- the IMU, defines the ti
 sensor_combined accelerometer_m_s2[..]  ax ay az (m/s^2)
 vehicle_attitude q[0..3]                phi theta psi (Euler 3-2-1, psi in [0, 2pi))
 vehicle_gps_position / sensor_gps       x y h about the GNSS reference (3D fixes only),
-                                        vn ve vd from vel_n/e/d_m_s (vel_ned_valid)
+                                        vn ve vd from vel_n/e/d_m_s (vel_ned_valid),
+                                        or gs course vd from vel_m_s, cog_rad,
+                                        vel_d_m_s with [gnss] velocity =
+                                        "speed-course"
 vehicle_local_position x y z            x y h = x, y, -z, only if there is no GNSS fix
 vehicle_air_data baro_alt_meter         h_baro (m, as logged)
 airspeed true_airspeed_m_s              V (airspeed_validated if airspeed is absent)
@@ -28,8 +31,8 @@ import numpy as np
 import pandas as pd
 
 from smoothid.errors import InputError
-from smoothid.io._geo import geodetic_to_local, quat_to_euler
-from smoothid.io._multirate import Stream, assemble, log_mappings, quiet
+from smoothid.io._geo import geodetic_to_local, quat_to_euler, wrap_2pi
+from smoothid.io._multirate import Stream, assemble, gnss_velocity_streams, log_mappings, quiet
 from smoothid.io.config import Config
 from smoothid.io.record import ESTIMATED_ATTITUDE_NOTE, FlightRecord
 
@@ -158,9 +161,12 @@ def read_ulog(path: str | Path, config: Config, *, t_from=None, t_to=None, allow
         vinv = [("no 3D GNSS fix", nofix)]
         if "vel_ned_valid" in gps:
             vinv.append(("GNSS velocity not valid", ~np.asarray(gps["vel_ned_valid"], bool)))
-        for c, f in (("vn", "vel_n_m_s"), ("ve", "vel_e_m_s"), ("vd", "vel_d_m_s")):
-            if f in gps:
-                streams.append(Stream(c, t, np.asarray(gps[f], float), vinv))
+        if all(f in gps for f in ("vel_n_m_s", "vel_e_m_s", "vel_d_m_s")):
+            speed = np.asarray(gps["vel_m_s"], float) if "vel_m_s" in gps else None
+            course = wrap_2pi(np.asarray(gps["cog_rad"], float)) if "cog_rad" in gps else None
+            streams += gnss_velocity_streams(config, t, *(np.asarray(gps[f], float) for f in
+                                                          ("vel_n_m_s", "vel_e_m_s", "vel_d_m_s")),
+                                             vinv, notes, speed=speed, course=course)
     lpos = topics.get("vehicle_local_position")
     if not have_fix and lpos is not None and len(lpos["timestamp"]):
         t = _time(lpos)

@@ -16,12 +16,12 @@ import numpy as np
 import pint
 
 from smoothid.errors import InputError
-from smoothid.io.channels import si_unit
+from smoothid.channels import STANDARD_GRAVITY, si_unit
 
 __all__ = ["ureg", "STANDARD_GRAVITY", "parse_header", "si_factor", "to_si", "check_unit"]
 
 ureg = pint.UnitRegistry()
-STANDARD_GRAVITY = 9.80665  # m/s^2, exact by definition
+
 
 _HEADER = re.compile(r"^\s*(?P<name>[^\[\]]*?)\s*(?:\[(?P<unit>[^\[\]]*)\])?\s*$")
 _G_TOKEN = re.compile(r"(?<![A-Za-z0-9_.])(m|u|µ)?[gG](?![A-Za-z0-9_])")

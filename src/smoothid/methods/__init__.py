@@ -1,4 +1,4 @@
-"""Identification methods, all on the same :class:`~smoothid.consistency.Problem`.
+"""Identification methods, all on the same :class:`~smoothid.engine.problem.Problem`.
 
 ``smoothing`` is the paper's algorithm (Sec. II); the others are the comparisons of
 Secs. III.B and IV: ``augmented`` (errors as constant states of the 9-state model, one
@@ -6,52 +6,72 @@ smoothing), ``smack`` (SMACK's 18-state integrator model, Eqs. 19 to 24, errors 
 states, one smoothing), ``filter-error`` (maximum likelihood with an extended Kalman filter
 and one sensitivity filter per unknown, Gauss-Newton) and ``output-error`` (no process noise,
 simulation sensitivities, Gauss-Newton). Each returns an
-:class:`~smoothid.engine.identify.IdentificationResult` laid out for the 9-state model.
+:class:`~smoothid.engine.result.IdentificationResult` laid out for the problem's model.
+
+:data:`METHODS` is the one registry: the command line's ``--method`` choices and help come
+from it. Entries name their function as ``"module:function"`` so that listing the methods
+imports none of them.
 """
 
 from __future__ import annotations
 
-from smoothid.engine.identify import IdentificationResult, IdentifyOptions, identify
+from dataclasses import dataclass
 
-__all__ = ["METHODS", "run_method"]
+from smoothid._lazy import load
 
-METHODS = ("smoothing", "augmented", "smack", "filter-error", "output-error")
-
-
-def _smoothing(problem, options, progress, warm: IdentificationResult | None):
-    """The paper's algorithm, with ``options.strategy`` "joint" (default) or "nested"."""
-    run = identify
-    if options.strategy == "joint":
-        from smoothid.engine.joint import identify_joint as run
-    start = {} if warm is None else dict(theta_init=warm.theta_full, w_start=warm.noise)
-    x0 = problem.x0_guess if warm is None else warm.states[0]
-    return run(problem.model, problem.data, problem.weights, list(problem.estimate), x0_start=x0,
-               options=options, progress=progress, **start)
+__all__ = ["Method", "METHODS", "run_method"]
 
 
-def run_method(method: str, problem, options: IdentifyOptions, progress=None,
-               warm: IdentificationResult | None = None) -> IdentificationResult:
-    """Identify ``problem`` with ``method``; ``warm`` is a previous result to start from.
+@dataclass(frozen=True)
+class Method:
+    """One identification method.
 
-    Only the smoothing method uses ``warm``; the comparisons always start from the problem's
-    own starting point, as they would on their own.
+    Attributes:
+        name: the ``--method`` name.
+        summary: one line for help texts.
+        function: ``"module:function"``, called as ``f(problem, options, progress)``.
+        options: ``"module:Class"`` of its options (all take the engine's ``IdentifyOptions``).
+        warm_start: a repeated identification (noise relaxation) starts where the last one
+            ended; the comparison methods always start from the problem's own start, as they
+            would on their own.
     """
-    if method == "smoothing":
-        return _smoothing(problem, options, progress, warm)
-    if method == "augmented":
-        from smoothid.methods.augmented import identify_augmented
 
-        return identify_augmented(problem, options, progress)
-    if method == "smack":
-        from smoothid.methods.augmented import identify_smack
+    name: str
+    summary: str
+    function: str
+    options: str = "smoothid.engine.identify:IdentifyOptions"
+    warm_start: bool = False
 
-        return identify_smack(problem, options, progress)
-    if method == "filter-error":
-        from smoothid.methods.filter_error import identify_filter_error
+    def identify(self):
+        return load(self.function)
 
-        return identify_filter_error(problem, options, progress)
-    if method == "output-error":
-        from smoothid.methods.output_error import identify_output_error
 
-        return identify_output_error(problem, options, progress)
-    raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
+METHODS: dict[str, Method] = {
+    m.name: m
+    for m in (
+        Method("smoothing", "the paper's smoothing identification (default; --strategy joint or nested)",
+               "smoothid.methods.smoothing:identify_smoothing", warm_start=True),
+        Method("augmented", "errors as constant states of the 9-state model, one smoothing",
+               "smoothid.methods.augmented:identify_augmented"),
+        Method("smack", "SMACK's 18-state integrator model with the errors as constant states",
+               "smoothid.methods.augmented:identify_smack"),
+        Method("filter-error", "maximum likelihood, extended Kalman filter and sensitivity filters",
+               "smoothid.methods.filter_error:identify_filter_error"),
+        Method("output-error", "maximum likelihood without process noise, simulation sensitivities",
+               "smoothid.methods.output_error:identify_output_error"),
+    )
+}
+
+
+def run_method(method: str, problem, options=None, progress=None):
+    """Identify ``problem`` with ``method`` (a name of :data:`METHODS`).
+
+    Returns an :class:`~smoothid.engine.result.IdentificationResult`.
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; expected one of {tuple(METHODS)}")
+    if options is None:
+        from smoothid.engine.identify import IdentifyOptions
+
+        options = IdentifyOptions()
+    return METHODS[method].identify()(problem, options, progress)

@@ -23,7 +23,7 @@ module holds what the output-error and filter-error methods have in common:
   inverse of the Schur complement ``M_pp - M_px M_xx^-1 M_xp`` (the initial state marginalised),
   handed to :func:`smoothid.engine.uncertainty.parameter_statistics` for standard errors,
   correlations and warnings;
-* the assembly of :class:`~smoothid.engine.identify.IdentificationResult`.
+* the assembly of :class:`~smoothid.engine.result.IdentificationResult`.
 """
 
 from __future__ import annotations
@@ -36,11 +36,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from smoothid.engine.cache import KERNELS
 from smoothid.engine.gradient import parameter_prior_cost
-from smoothid.engine.identify import IdentificationResult, default_typical, free_indices
-from smoothid.engine.model import wrap_angle
-from smoothid.engine.quasinewton import BFGSOptions
-from smoothid.engine.smoother import outputs_along
+from smoothid.engine.identify import default_typical, free_indices
+from smoothid.engine.linalg import psd_solve, symmetrize
+from smoothid.engine.problem import Problem
+from smoothid.engine.quasinewton import BFGSOptions, precision_status
+from smoothid.engine.result import IdentificationResult, no_statistics
+from smoothid.engine.status import Status
 from smoothid.engine.uncertainty import ParameterStatistics, parameter_statistics
 
 __all__ = [
@@ -75,15 +78,15 @@ class Unknowns:
         return theta
 
 
-def setup_unknowns(problem) -> Unknowns:
-    """Unknowns of ``problem`` (see :func:`smoothid.consistency.prepare`): the parameters named in
-    ``problem.estimate``, starting at ``weights.theta0``, and ``x0`` starting at ``x0_guess``."""
+def setup_unknowns(problem: Problem) -> Unknowns:
+    """Unknowns of ``problem``: the parameters named in ``problem.estimate``, starting at
+    ``weights.theta0``, and the initial state, starting at ``problem.x0``. These methods always
+    start from the problem's own start, as they would on their own."""
     model, weights = problem.model, problem.weights
     estimate = tuple(problem.estimate)
     free = free_indices(model, estimate)
     theta0 = np.asarray(weights.theta0, dtype=float).copy()
-    x0_guess = getattr(problem, "x0_guess", None)
-    x0 = np.asarray(weights.x0 if x0_guess is None else x0_guess, dtype=float)
+    x0 = np.asarray(problem.x0, dtype=float)
     typ = default_typical(model, weights, theta0)[free]
     return Unknowns(estimate, free, theta0, np.concatenate([theta0[free], x0]), typ)
 
@@ -116,14 +119,14 @@ def initial_state_typical(M_data_xx, P0_inv) -> np.ndarray:
 
 
 def compiled(model, key, fn, *args):
-    """``jax.jit(fn)`` lowered and compiled for ``args``, cached on the model under ``key``.
+    """``jax.jit(fn)`` lowered and compiled for ``args``, kept in the kernel cache under
+    ``(key, model)``.
 
     Returns ``(executable, seconds spent compiling)`` (0 when it came from the cache).
     """
     t0 = time.perf_counter()
-    if key not in model._cache:
-        model._cache[key] = jax.jit(fn).lower(*args).compile()
-    return model._cache[key], time.perf_counter() - t0
+    exe = KERNELS.get((key, model), lambda: jax.jit(fn).lower(*args).compile())
+    return exe, time.perf_counter() - t0
 
 
 @dataclass
@@ -134,22 +137,11 @@ class GaussNewtonResult:
     M: np.ndarray  # natural units, at v
     aux: object  # whatever the last sensitivity evaluation returned besides f, g, M
     iterations: int
-    converged: bool
+    status: Status
     message: str
     cost_history: list = field(default_factory=list)
     cost_runs: int = 0  # nominal-only evaluations (line-search trials)
     sensitivity_runs: int = 0  # nominal + sensitivity evaluations
-
-
-def _solve_spd(Ms, gs):
-    """``Ms^-1 gs`` for the (scaled) information matrix; eigen-floored if not positive definite."""
-    try:
-        L = np.linalg.cholesky(Ms)
-        return np.linalg.solve(L.T, np.linalg.solve(L, gs))
-    except np.linalg.LinAlgError:
-        vals, vecs = np.linalg.eigh(0.5 * (Ms + Ms.T))
-        floor = 1e-12 * max(np.max(np.abs(vals)), 1e-300)
-        return vecs @ ((vecs.T @ gs) / np.maximum(vals, floor))
 
 
 def gauss_newton(
@@ -187,22 +179,21 @@ def gauss_newton(
     f, g, M, aux = first
     f = float(f)
     history = [f]
-    message = "maximum number of iterations reached"
-    converged = False
+    status, message = Status.MAX_ITERATIONS, None
     it = 0
     while True:
         gs = g * typ
         Ms = M * np.outer(typ, typ)
-        ds = -_solve_spd(Ms, gs)
+        ds = -psd_solve(Ms, gs)
         decrement = -0.5 * float(gs @ ds)
         if decrement < options.decrement_tol:
-            converged, message = True, "expected further decrease of the cost below decrement_tol"
+            status = Status.DECREMENT
             break
         if float(np.max(np.abs(gs))) < options.gtol:
-            converged, message = True, "gradient norm below gtol"
+            status = Status.GRADIENT
             break
         if it >= options.max_iterations:
-            converged, message = False, f"maximum number of iterations ({options.max_iterations}) reached"
+            message = f"maximum number of iterations ({options.max_iterations}) reached"
             break
         d = ds * typ
         slope = float(gs @ ds)  # = g'd < 0
@@ -215,8 +206,7 @@ def gauss_newton(
                 break
             alpha *= 0.5
         if not accepted:
-            message = "line search could not decrease the cost (at the limit of precision)"
-            converged = decrement <= 1e3 * options.decrement_tol
+            status = precision_status(decrement, options.decrement_tol)
             break
         v = v + alpha * d
         f, g, M, aux = sensitivities(v)
@@ -226,8 +216,8 @@ def gauss_newton(
         history.append(f)
         if callback is not None:
             callback(it, f)
-    return GaussNewtonResult(v, f, np.asarray(g), np.asarray(M), aux, it, converged, message, history,
-                             n_cost, n_sens)
+    return GaussNewtonResult(v, f, np.asarray(g), np.asarray(M), aux, it, status, message or status.value,
+                             history, n_cost, n_sens)
 
 
 def marginal_statistics(M, typical, k, names) -> ParameterStatistics:
@@ -239,8 +229,7 @@ def marginal_statistics(M, typical, k, names) -> ParameterStatistics:
     ``M^-1``.
     """
     typ = np.asarray(typical, dtype=float)
-    Ms = np.asarray(M) * np.outer(typ, typ)
-    Ms = 0.5 * (Ms + Ms.T)
+    Ms = symmetrize(np.asarray(M) * np.outer(typ, typ))
     if k == 0:
         return parameter_statistics(np.zeros((0, 0)), np.zeros(0), [])
     App, Apx, Axx = Ms[:k, :k], Ms[:k, k:], Ms[k:, k:]
@@ -252,60 +241,27 @@ def marginal_statistics(M, typical, k, names) -> ParameterStatistics:
         S = App - Apx @ X
     else:
         S = App
-    return parameter_statistics(0.5 * (S + S.T), typ[:k], list(names))
+    return parameter_statistics(symmetrize(S), typ[:k], list(names))
 
 
-def build_result(problem, unknowns: Unknowns, gn: GaussNewtonResult, typical, states, *, method, uncertainty,
-                 compile_time, t_start, warnings=()) -> IdentificationResult:
-    """Fill :class:`IdentificationResult` from the Gauss-Newton outcome and the state history."""
+def build_result(problem: Problem, unknowns: Unknowns, gn: GaussNewtonResult, typical, states, *, method,
+                 uncertainty, compile_time, t_start, warnings=()) -> IdentificationResult:
+    """The :class:`IdentificationResult` of a Gauss-Newton outcome and its state history."""
     model, data = problem.model, problem.data
     k = unknowns.k
-    theta_opt = unknowns.theta_full(gn.v)
-    n = model.n
-    if uncertainty and k:
-        stats = marginal_statistics(gn.M, typical, k, unknowns.names)
-    else:
-        stats = ParameterStatistics(np.full((k, k), np.nan), np.full(k, np.nan), np.full((k, k), np.nan),
-                                    float("nan"))
-    xs = np.asarray(states, dtype=float)
-    theta_j = jnp.asarray(theta_opt)
-    y = np.asarray(outputs_along(model, jnp.asarray(xs), data.u, theta_j, data.t))
-    nu = np.asarray(data.z) - y
-    nu = np.where(np.asarray(model.angle_mask)[None, :], np.asarray(wrap_angle(jnp.asarray(nu))), nu)
-    nu = np.where(np.asarray(data.mask), nu, np.nan)
+    stats = (marginal_statistics(gn.M, typical, k, unknowns.names) if uncertainty and k
+             else no_statistics(k))
     gs = gn.g * np.asarray(typical)
-    K = k + n
     total = time.perf_counter() - t_start
-    return IdentificationResult(
-        model=model,
-        names=tuple(unknowns.names),
-        estimates=theta_opt[unknowns.free],
-        stderr=stats.stderr,
-        correlation=stats.correlation,
-        covariance=stats.covariance,
-        theta_full=theta_opt,
-        initial_theta_full=unknowns.theta_base.copy(),
-        time=np.asarray(data.t),
-        states=xs,
-        noise=np.zeros((data.N - 1, model.q)),
-        costates=np.zeros((data.N, n)),
-        outputs=y,
-        residuals=nu,
-        cost=float(gn.f),
-        cost_history=[float(c) for c in gn.cost_history],
-        gradient=np.asarray(gn.g[:k]),
-        gradient_norm=float(np.max(np.abs(gs))) if gs.size else 0.0,
-        iterations=int(gn.iterations),
-        smoothings=int(gn.cost_runs + gn.sensitivity_runs),
-        smoother_iterations=0,
-        converged=bool(gn.converged),
-        message=gn.message,
-        warnings=list(warnings) + list(stats.warnings),
-        compile_time=float(compile_time),
-        run_time=float(total - compile_time),
-        condition_number=float(stats.condition_number),
-        passes=int(gn.cost_runs + gn.sensitivity_runs * (1 + K)),
-        state_dimension=n,
+    runs = int(gn.cost_runs + gn.sensitivity_runs)
+    return IdentificationResult.build(
+        model=model, data=data, names=unknowns.names, theta_full=unknowns.theta_full(gn.v),
+        initial_theta_full=unknowns.theta_base.copy(), states=states, noise=np.zeros((data.N - 1, model.q)),
+        cost=gn.f, cost_history=gn.cost_history, statistics=stats, status=gn.status, message=gn.message,
+        gradient=gn.g[:k], gradient_norm=float(np.max(np.abs(gs))) if gs.size else 0.0, warnings=warnings,
+        stats=dict(iterations=gn.iterations, smoothings=runs, smoother_iterations=0,
+                   passes=int(gn.cost_runs + gn.sensitivity_runs * (1 + k + model.n)), state_dimension=model.n,
+                   compile_time=compile_time, run_time=total - compile_time),
         method=method,
     )
 
@@ -318,7 +274,7 @@ def run_gauss_newton_method(problem, unk: Unknowns, cost_k, sens_k, options, pro
     model, data, weights = problem.model, problem.data, problem.weights
     tb = jnp.asarray(unk.theta_base)
     args = (jnp.asarray(unk.v0), tb, data, weights)
-    key = (method, options.discretization, tuple(unk.free.tolist()), data.N)
+    key = (method, options.discretization, tuple(unk.free.tolist()), data.N, data.z.shape[1])
     cost_c, t1 = compiled(model, key + ("cost",), cost_k, *args)
     sens_c, t2 = compiled(model, key + ("sensitivities",), sens_k, *args)
 

@@ -40,7 +40,6 @@ nominal. ``smoothings`` is then 2 and ``smoother_iterations``/``passes`` count b
 
 from __future__ import annotations
 
-import functools
 import time
 from dataclasses import replace
 from functools import partial
@@ -53,7 +52,7 @@ import numpy as np
 from smoothid.aircraft.kinematic import INPUT_CHANNELS
 from smoothid.aircraft.smack import (
     KINEMATIC_STATE_INDEX,
-    cached_smack_model,
+    smack_model_for,
     initial_smack_state,
     jerk_noise_sigma,
     smack_true_inputs,
@@ -63,10 +62,14 @@ from smoothid.engine.augment import (
     augmented_parameters,
     initial_state_covariance,
 )
-from smoothid.engine.identify import IdentificationResult, IdentifyOptions, free_indices
-from smoothid.engine.model import Model, wrap_angle
-from smoothid.engine.problem import Data, Weights
-from smoothid.engine.smoother import outputs_along, residuals, rollout, smooth, smoothing_cost
+from smoothid.engine.cache import KERNELS, MODELS
+from smoothid.engine.identify import IdentifyOptions, free_indices
+from smoothid.engine.linalg import psd_inverse, symmetrize
+from smoothid.engine.model import Model
+from smoothid.engine.problem import Data, Problem, Weights
+from smoothid.engine.result import IdentificationResult
+from smoothid.engine.smoother import residuals, rollout, smooth, smoothing_cost
+from smoothid.engine.status import Status
 from smoothid.engine.uncertainty import ParameterStatistics, parameter_statistics
 
 __all__ = ["identify_augmented", "identify_smack", "SMACK_PRIOR_SIGMA"]
@@ -79,15 +82,14 @@ SMACK_PRIOR_SIGMA = (1.0, 10.0, 100.0)
 PIN_FRACTION = 1e-3
 
 
-def _typical_error(problem, names) -> np.ndarray:
+def _typical_error(problem: Problem, names) -> np.ndarray:
     """Typical size of each error: 1e-2 for a scale factor, the channel's noise for a bias."""
-    return np.array([1e-2 if n.endswith(".scale") else problem.noise[n.rsplit(".", 1)[0]] for n in names])
+    return np.array([1e-2 if n.endswith(".scale") else problem.sigma(n.rsplit(".", 1)[0]) for n in names])
 
 
-@functools.lru_cache(maxsize=16)
 def _augmented_model(model: Model, names: tuple[str, ...]) -> Model:
     """One augmented model per (model, names), so that its compiled kernels are reused."""
-    return augment_with_constant_states(model, names)
+    return MODELS.get(("augmented", model, names), lambda: augment_with_constant_states(model, names))
 
 
 @partial(jax.jit, static_argnames=("model", "disc"))
@@ -98,13 +100,14 @@ def _start_cost(model, disc, theta_full, data, weights, x0, w):
 
 def _compiled(model, disc, smoother_options, theta, data, weights, x0, w):
     """AOT-compiled (start cost, smoother, covariance) kernels, cached on the model."""
-    key = ("augmented-aot", disc, smoother_options, data.N, tuple(x0.shape), tuple(w.shape), data.z.shape[1])
-    if key not in model._cache:
+    def build():
         cost_c = _start_cost.lower(model, disc, theta, data, weights, x0, w).compile()
         smooth_c = smooth.lower(model, disc, smoother_options, theta, data, weights, x0, w).compile()
         cov_c = initial_state_covariance.lower(model, disc, theta, smooth_c.out_info, data, weights).compile()
-        model._cache[key] = (cost_c, smooth_c, cov_c)
-    return model._cache[key]
+        return cost_c, smooth_c, cov_c
+
+    shapes = (data.N, data.z.shape[1], tuple(x0.shape), tuple(w.shape))
+    return KERNELS.get(("augmented", model, disc, smoother_options, shapes), build)
 
 
 def _one_smoothing(model, disc, smoother_options, theta, data, weights, x0, progress, pin=None):
@@ -155,80 +158,41 @@ def _statistics(cov: np.ndarray, names) -> ParameterStatistics:
     k = len(names)
     if k == 0:
         return parameter_statistics(np.zeros((0, 0)), np.zeros(0), [])
-    cov = 0.5 * (cov + cov.T)
+    cov = symmetrize(cov)
     sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
-    corr = cov / np.outer(sd, sd)
     # Hessian in variables scaled by the standard errors: the inverse correlation matrix.
-    vals, vecs = np.linalg.eigh(0.5 * (corr + corr.T))
-    floor = 1e-300
-    H = (vecs / np.maximum(vals, floor)) @ vecs.T
-    return parameter_statistics(0.5 * (H + H.T), sd, list(names))
+    return parameter_statistics(psd_inverse(cov / np.outer(sd, sd)), sd, list(names))
 
 
 def _nine_state_result(
-    problem, names, estimates, stats, states9, noise, costates, sol, history, counts, state_dimension, method,
-    compile_time, t_start,
+    problem: Problem, names, estimates, stats, states9, noise, costates, sol, history, counts, state_dimension,
+    method, compile_time, t_start, note: str = "",
 ) -> IdentificationResult:
     """Lay a one-smoothing result out in terms of the 9-state ``problem.model``."""
     model = problem.model
-    data = problem.data
     free = free_indices(model, names)
     theta0 = np.asarray(problem.weights.theta0, dtype=float)
     theta = theta0.copy()
     theta[free] = estimates
-    theta_j = jnp.asarray(theta)
-    xs = jnp.asarray(states9)
-    y = np.asarray(outputs_along(model, xs, data.u, theta_j, data.t))
-    mask = np.asarray(data.mask)
-    nu = np.asarray(data.z) - y
-    angle = np.asarray(model.angle_mask)
-    nu[:, angle] = np.asarray(wrap_angle(jnp.asarray(nu[:, angle])))
-    nu = np.where(mask, nu, np.nan)
     iterations, sweeps, smoothings = counts
     converged = bool(sol.converged)
-    n_total = state_dimension
     message = (
-        f"one smoothing of the {n_total}-state {method} model "
+        f"one smoothing of the {state_dimension}-state {method} model "
         + (f"converged in {int(sol.iterations)} iterations" if converged
            else f"stopped after {int(sol.iterations)} iterations without reaching its tolerance")
     )
     if smoothings > 1:
         message += f" (after {smoothings - 1} smoothing with the errors held, for the start trajectory)"
-    warnings = []
-    if not converged:
-        warnings.append(f"the {n_total}-state smoother did not reach its tolerance")
-    warnings += stats.warnings
+    if note:
+        message += "; " + note
+    warnings = [] if converged else [f"the {state_dimension}-state smoother did not reach its tolerance"]
     total = time.perf_counter() - t_start
-    return IdentificationResult(
-        model=model,
-        names=tuple(names),
-        estimates=np.asarray(estimates, dtype=float),
-        stderr=stats.stderr,
-        correlation=stats.correlation,
-        covariance=stats.covariance,
-        theta_full=theta,
-        initial_theta_full=theta0,
-        time=np.asarray(data.t),
-        states=np.asarray(states9),
-        noise=np.asarray(noise),
-        costates=np.asarray(costates),
-        outputs=y,
-        residuals=nu,
-        cost=float(sol.J),
-        cost_history=[float(c) for c in history],
-        gradient=np.zeros(len(names)),
-        gradient_norm=0.0,
-        iterations=iterations,
-        smoothings=smoothings,
-        smoother_iterations=iterations,
-        converged=converged,
-        message=message,
-        warnings=warnings,
-        compile_time=compile_time,
-        run_time=total - compile_time,
-        condition_number=stats.condition_number,
-        passes=sweeps,
-        state_dimension=n_total,
+    return IdentificationResult.build(
+        model=model, data=problem.data, names=names, theta_full=theta, initial_theta_full=theta0, states=states9,
+        noise=noise, costates=costates, cost=float(sol.J), cost_history=history, statistics=stats,
+        status=Status.SMOOTHED if converged else Status.SMOOTHER_STALLED, message=message, warnings=warnings,
+        stats=dict(iterations=iterations, smoothings=smoothings, smoother_iterations=iterations, passes=sweeps,
+                   state_dimension=state_dimension, compile_time=compile_time, run_time=total - compile_time),
         method=method,
     )
 
@@ -247,13 +211,13 @@ def _stopping_rule(options: IdentifyOptions):
 
 
 def identify_augmented(
-    problem, options: IdentifyOptions = IdentifyOptions(), progress: Callable | None = None
+    problem: Problem, options: IdentifyOptions = IdentifyOptions(), progress: Callable | None = None
 ) -> IdentificationResult:
     """The 9-state model with the estimated errors as constant states, one smoothing (Eq. 20).
 
     Args:
-        problem: a :class:`smoothid.consistency.Problem` (model, data, weights, estimate,
-            x0_guess).
+        problem: the :class:`~smoothid.engine.problem.Problem` (model, data, weights,
+            estimate, start ``x0``).
         options: ``options.discretization``, ``options.smoother`` and, as the stopping rule,
             ``options.bfgs.decrement_tol`` are used.
         progress: ``progress(stage, iteration, cost)``.
@@ -284,7 +248,7 @@ def identify_augmented(
         theta0=jnp.asarray(theta_aug),
         Theta_inv=jnp.zeros((P_aug, P_aug)),
     )
-    x0 = np.concatenate([np.asarray(problem.x0_guess, dtype=float), const0])
+    x0 = np.concatenate([np.asarray(problem.x0, dtype=float), const0])
     sol, cov, history, counts, compile_time = _one_smoothing(
         model, options.discretization, _stopping_rule(options), theta_aug, problem.data, weights, x0, progress
     )
@@ -306,14 +270,14 @@ def _smack_data(problem) -> Data:
 
 
 def identify_smack(
-    problem, options: IdentifyOptions = IdentifyOptions(), progress: Callable | None = None
+    problem: Problem, options: IdentifyOptions = IdentifyOptions(), progress: Callable | None = None
 ) -> IdentificationResult:
     """The SMACK model of Sec. III.B with the estimated errors as constant states (Eq. 20).
 
     The rate gyros and accelerometers become measurements with the noise levels
-    ``problem.noise[c]`` (R); the other channels keep the problem's R. The third-derivative
+    of the problem's input noise (its Q) as R; the other channels keep the problem's R. The third-derivative
     noise levels (Q) come from :func:`~smoothid.aircraft.smack.jerk_noise_sigma`. The smoothing
-    starts from ``problem.x0_guess`` (Euler-angle rates from the first rate sample, accelerations
+    starts from ``problem.x0`` (Euler-angle rates from the first rate sample, accelerations
     zero, errors nominal) with a weak prior (``SMACK_PRIOR_SIGMA``, and the problem's own prior
     on attitudes, positions and velocities); the trajectory is first found by a smoothing with
     the errors held at nominal (module docstring), from which the identifying smoothing starts.
@@ -328,20 +292,17 @@ def identify_smack(
         ``method`` is ``"smack"``.
     """
     t_start = time.perf_counter()
-    cfg = problem.config
-    radars = tuple((name, tuple(float(v) for v in site.position)) for name, site in cfg.radars.items())
-    lever = tuple(float(v) for v in cfg.airdata.lever_arm)
-    outputs = tuple(problem.outputs)
-    base = cached_smack_model(outputs, radars, lever, ())
+    spec = problem.model.spec  # the kinematic model's specification: outputs, radars, lever arm
+    base = smack_model_for(spec, ())
     names = tuple(problem.estimate)
     free_indices(base, names)  # unknown or repeated names raise here, before any compilation
-    model = cached_smack_model(outputs, radars, lever, names)
+    model = smack_model_for(spec, names)
     n18, k = base.n, len(names)
     data = _smack_data(problem)
     w9 = problem.weights
 
-    # Weights: R of the inputs from problem.noise, of the outputs as the main method's.
-    R_inv = np.concatenate([[1.0 / problem.noise[c] ** 2 for c in INPUT_CHANNELS], np.asarray(w9.R_inv)])
+    # Weights: R of the inputs from the problem's input noise (Q), of the outputs as the main method's.
+    R_inv = np.concatenate([[1.0 / problem.sigma(c) ** 2 for c in INPUT_CHANNELS], np.asarray(w9.R_inv)])
     sigma_d = jerk_noise_sigma(np.asarray(data.t), np.asarray(problem.data.u))
     Q = np.diag(sigma_d**2)
     # Prior on the initial state: the problem's on the 9 kinematic states, weak on the rest.
@@ -358,7 +319,7 @@ def identify_smack(
     theta0_9 = np.asarray(w9.theta0, dtype=float)
     const0 = theta0_9[free9]
     P0_inv[n18:, n18:] = np.asarray(w9.Theta_inv, dtype=float)[np.ix_(free9, free9)]
-    x0_guess = initial_smack_state(problem.x0_guess, np.asarray(problem.data.u[0]))
+    x0_guess = initial_smack_state(problem.x0, np.asarray(problem.data.u[0]))
     x_prior = np.concatenate([initial_smack_state(np.asarray(w9.x0), np.asarray(problem.data.u[0])), const0])
     theta_aug, _ = augmented_parameters(base, names, base.default_full_parameters())
     P_aug = len(model.full_parameter_names)
@@ -391,9 +352,7 @@ def identify_smack(
     noise = (np.asarray(problem.data.u) - bias - scale * true_inputs)[:-1]
     note = (f"SMACK third-derivative noise (1-sigma per sample): attitudes {sigma_d[0]:.3g} rad/s^3, "
             f"positions {sigma_d[3]:.3g} m/s^3")
-    res = _nine_state_result(
+    return _nine_state_result(
         problem, names, estimates, stats, states9, noise, np.zeros_like(states9), sol, history, counts, model.n,
-        "smack", compile_time, t_start,
+        "smack", compile_time, t_start, note=note,
     )
-    res.message += "; " + note
-    return res

@@ -55,7 +55,9 @@ import jax.numpy as jnp
 from jax import lax
 from jax.scipy.linalg import solve_triangular
 
-from smoothid.engine.identify import IdentificationResult, IdentifyOptions
+from smoothid.engine.identify import IdentifyOptions
+from smoothid.engine.linalg import symmetrize
+from smoothid.engine.result import IdentificationResult
 from smoothid.engine.model import wrap_angle
 from smoothid.engine.smoother import _mm, discrete_map
 
@@ -96,7 +98,7 @@ def filter_error_kernels(model, disc, free):
         nu = jnp.where(mask, nu, 0.0)
         R_eff = jnp.where(mask, R, 1.0)  # missing: innovation 0, unit variance
         B = _mm(H, _mm(P, H.T)) + jnp.diag(R_eff)
-        B = 0.5 * (B + B.T)
+        B = symmetrize(B)
         # K = P H' B^-1 applied channel by channel: with R diagonal this is the Cholesky
         # factorisation B = L D L' carried out on the fly (b_j = D_jj), with elementwise
         # operations only, which fuse inside the scan and under the sensitivity tangents.
@@ -107,7 +109,7 @@ def filter_error_kernels(model, disc, free):
             b = jnp.sum(hj * s) + R_eff[j]
             dx = dx + s * ((nu[j] - jnp.sum(hj * dx)) / b)
             P = P - (s[:, None] * s[None, :]) / b
-        return x + dx, 0.5 * (P + P.T), nu, B
+        return x + dx, symmetrize(P), nu, B
 
     def time_update(x, P, u0, u1, t, dt, theta, Q):
         w0 = jnp.zeros(q)
@@ -117,7 +119,7 @@ def filter_error_kernels(model, disc, free):
 
         A, G = jax.jacfwd(fx, argnums=(0, 1))(x, w0)
         P_next = _mm(_mm(A, P), A.T) + _mm(_mm(G, Q), G.T)
-        return fx(x, w0), 0.5 * (P_next + P_next.T)
+        return fx(x, w0), symmetrize(P_next)
 
     def run(v, theta_base, data, weights):
         theta_full, x0 = unpack(v, theta_base)
@@ -180,8 +182,8 @@ def identify_filter_error(problem, options: IdentifyOptions = IdentifyOptions(),
     """Filter-error ML identification of ``problem.estimate`` and the initial state (Sec. IV).
 
     Args:
-        problem: a :class:`smoothid.consistency.Problem` (model, data, weights, estimate,
-            x0_guess); works on any :class:`~smoothid.engine.model.Model`. ``weights.Q`` is the
+        problem: an :class:`~smoothid.engine.problem.Problem` (model, data, weights,
+            estimate, start ``x0``); works on any :class:`~smoothid.engine.model.Model`. ``weights.Q`` is the
             covariance of the held process noise, ``weights.R_inv`` the output noise weights.
         options: ``discretization`` and the stopping rules ``bfgs.decrement_tol``, ``bfgs.gtol``,
             ``bfgs.max_iterations``; ``uncertainty`` switches the standard errors.

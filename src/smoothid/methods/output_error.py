@@ -38,7 +38,8 @@ import time
 import jax
 import jax.numpy as jnp
 
-from smoothid.engine.identify import IdentificationResult, IdentifyOptions
+from smoothid.engine.identify import IdentifyOptions
+from smoothid.engine.result import IdentificationResult
 from smoothid.engine.smoother import residuals, rollout
 
 from ._gauss_newton import run_gauss_newton_method, setup_unknowns, unknown_vector_functions
@@ -88,8 +89,8 @@ def identify_output_error(problem, options: IdentifyOptions = IdentifyOptions(),
     """Output-error ML identification of ``problem.estimate`` and the initial state.
 
     Args:
-        problem: a :class:`smoothid.consistency.Problem` (model, data, weights, estimate,
-            x0_guess); works on any :class:`~smoothid.engine.model.Model`.
+        problem: an :class:`~smoothid.engine.problem.Problem` (model, data, weights,
+            estimate, start ``x0``); works on any :class:`~smoothid.engine.model.Model`.
         options: ``discretization`` and the stopping rules ``bfgs.decrement_tol``, ``bfgs.gtol``,
             ``bfgs.max_iterations``; ``uncertainty`` switches the standard errors.
         progress: called as ``progress(stage, iteration, cost)``.

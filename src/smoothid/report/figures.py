@@ -2,7 +2,7 @@
 
 Every figure is drawn with matplotlib's Agg backend on a private ``Figure`` (no pyplot state,
 so report generation is thread-safe and never opens a window). Values are shown in display
-units (deg, deg/s, g, m, m/s; ``smoothid.consistency.DISPLAY_UNITS``). Heading-like channels
+units (deg, deg/s, g, m, m/s; the catalogue, :mod:`smoothid.channels`). Heading-like channels
 (``psi`` and radar bearings) are unwrapped for plotting; differences of angles are always
 wrapped to (-180, 180] deg, as the identification wraps angle residuals.
 
@@ -32,8 +32,7 @@ import numpy as np  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from smoothid.aircraft.kinematic import RADAR_SUFFIXES, output_unit_kind  # noqa: E402
-from smoothid.consistency import DISPLAY_UNITS  # noqa: E402
+from smoothid import channels as catalogue  # noqa: E402
 
 __all__ = [
     "DPI",
@@ -59,15 +58,6 @@ DPI = 100
 #: Longer series are thinned by a constant stride before plotting (render time, not file size).
 MAX_PLOT_POINTS = 6000
 
-_ATTITUDES = ("phi", "theta", "psi")
-#: Non-radar output groups besides the attitudes, in display order.
-_OTHER_GROUPS = {
-    "position": ("x", "y", "h", "h_baro"),
-    "velocity": ("V", "vn", "ve", "vd"),
-    "air_angles": ("alpha", "beta"),
-}
-_GROUP_TITLES = {"attitudes": "attitude angles", "position": "position and height",
-                 "velocity": "speed and velocity", "air_angles": "angle of attack and sideslip"}
 _MEASURED_STYLE = dict(color="tab:blue", lw=0.9, label="measured")
 _MODEL_STYLE = dict(color="tab:red", lw=1.1, ls="--")
 
@@ -78,17 +68,21 @@ _MODEL_STYLE = dict(color="tab:red", lw=1.1, ls="--")
 
 def display_factor(channel: str) -> tuple[str, float]:
     """(display unit, factor from SI) of an output or input channel."""
-    return DISPLAY_UNITS[output_unit_kind(channel)]
+    ch = catalogue.channel(channel)
+    return ch.display_unit, ch.display_factor
 
 
 def is_heading(channel: str) -> bool:
-    """True for channels that wrap around a full turn: ``psi`` and radar bearings."""
-    return channel == "psi" or channel.endswith("_bearing")
+    """True for channels that wrap around a full turn: ``psi``, radar bearings, course."""
+    try:
+        return catalogue.channel(channel).heading
+    except ValueError:
+        return False
 
 
 def _is_angle(channel: str) -> bool:
     try:
-        return output_unit_kind(channel) == "angle"
+        return catalogue.channel(channel).angle
     except ValueError:
         return False
 
@@ -169,26 +163,24 @@ def _label(channel: str, unit: str) -> str:
 def channel_groups(channels) -> list[tuple[str, str, tuple[str, ...]]]:
     """Output channels present, grouped as in Figs. 2 to 6: ``(key, title, channels)``.
 
-    Attitudes first (Figs. 2, 4), then one group per radar site (Figs. 3, 5, 6), then
-    position, velocity and air-data angles; empty groups are left out.
+    Groups and their order come from the catalogue (:data:`smoothid.channels.FIGURE_GROUPS`):
+    attitudes first (Figs. 2, 4), then one group per radar site (Figs. 3, 5, 6), then
+    position, velocity, ground track and air-data angles; within a group the catalogue's
+    order; empty groups are left out.
     """
-    present = [c for c in channels]
+    entries = [catalogue.channel(c) for c in channels]
+    order = {name: i for i, name in enumerate(catalogue.CANONICAL)}
     groups = []
-    att = tuple(c for c in _ATTITUDES if c in present)
-    if att:
-        groups.append(("attitudes", _GROUP_TITLES["attitudes"], att))
-    sites = []
-    for c in present:
-        site, _, suffix = c.rpartition("_")
-        if site and suffix in RADAR_SUFFIXES and site not in sites:
-            sites.append(site)
-    for site in sites:
-        chans = tuple(f"{site}_{s}" for s in RADAR_SUFFIXES if f"{site}_{s}" in present)
-        groups.append((f"radar:{site}", f"tracking radar {site}", chans))
-    for key, names in _OTHER_GROUPS.items():
-        chans = tuple(c for c in names if c in present)
-        if chans:
-            groups.append((key, _GROUP_TITLES[key], chans))
+    for key, title in catalogue.FIGURE_GROUPS.items():
+        if key == "radar":
+            sites = list(dict.fromkeys(e.site for e in entries if e.site is not None))
+            for site in sites:
+                chans = tuple(f"{site}_{s}" for s in catalogue.RADAR_SUFFIXES if f"{site}_{s}" in channels)
+                groups.append((f"radar:{site}", f"{title} {site}", chans))
+            continue
+        members = sorted((e.name for e in entries if e.group == key and e.site is None), key=order.__getitem__)
+        if members:
+            groups.append((key, title, tuple(members)))
     return groups
 
 

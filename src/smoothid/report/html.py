@@ -18,6 +18,7 @@ from datetime import datetime, timezone
 
 import numpy as np
 
+from smoothid import channels as catalogue
 from smoothid.report import figures as F
 
 __all__ = [
@@ -32,14 +33,6 @@ __all__ = [
 #: Correlations of the estimates with a larger magnitude are highlighted.
 CORRELATION_HIGHLIGHT = 0.95
 
-_DESCRIPTIONS = {
-    "p": "Roll rate", "q": "Pitch rate", "r": "Yaw rate",
-    "ax": "Longitudinal accelerometer", "ay": "Lateral accelerometer", "az": "Vertical accelerometer",
-    "phi": "Roll attitude", "theta": "Pitch attitude", "psi": "Yaw attitude",
-    "V": "Airspeed", "alpha": "Angle of attack", "beta": "Sideslip angle",
-    "x": "North position", "y": "East position", "h": "Height",
-    "vn": "North velocity", "ve": "East velocity", "vd": "Down velocity", "h_baro": "Barometric height",
-}
 _KINDS = {"bias": "bias", "scale": "scale factor"}
 _NOMINAL = {"bias": 0.0, "scale": 1.0}
 
@@ -69,12 +62,10 @@ def _e(text) -> str:
 
 def channel_description(channel: str) -> str:
     """Human description in the style of Table 1, e.g. ``"Roll rate p"``, ``"Radar radar1 range"``."""
-    if channel in _DESCRIPTIONS:
-        return f"{_DESCRIPTIONS[channel]} {channel}"
-    site, _, suffix = channel.rpartition("_")
-    if site and suffix in ("range", "bearing", "elevation"):
-        return f"Radar {site} {suffix}"
-    return channel
+    try:
+        return catalogue.channel(channel).label
+    except ValueError:
+        return channel
 
 
 def _unit(channel: str) -> str:
@@ -337,7 +328,7 @@ def _section(anchor: str, title: str, body: str) -> str:
 
 
 def render_report(result, *, title: str | None = None, dpi: int = F.DPI) -> str:
-    """The whole report of a :class:`~smoothid.consistency.CheckResult` as one HTML string.
+    """The whole report of a :class:`~smoothid.check.CheckResult` as one HTML string.
 
     Sections follow Sec. IV of the paper: Table 1 (identified errors), Figs. 2 and 3
     (initial check), Figs. 4 to 6 (after identification), then diagnostics.

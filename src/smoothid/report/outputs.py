@@ -11,7 +11,7 @@ __all__ = ["write_outputs"]
 
 
 def write_outputs(result, out_dir, report: bool = True) -> dict[str, Path]:
-    """Write the outputs of a :class:`~smoothid.consistency.CheckResult` into ``out_dir``."""
+    """Write the outputs of a :class:`~smoothid.check.CheckResult` into ``out_dir``."""
     out = Path(out_dir)
     paths = {
         "parameters": atomic_write_text(out / "parameters.json", json.dumps(result.to_json(), indent=2) + "\n"),

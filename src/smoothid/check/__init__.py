@@ -1,0 +1,124 @@
+"""Flight-test data consistency check (Secs. III and IV): record in, identified errors out.
+
+The application layer. :func:`check` reads a record (:mod:`smoothid.io`), builds the problem of
+the 9-state kinematic model (:mod:`smoothid.check.problem`), runs the identification
+(:mod:`smoothid.check.run`, the algorithm itself lives in :mod:`smoothid.engine` and the
+methods in :mod:`smoothid.methods`) and lays the result out as tables in the units a
+flight-test engineer reads (:mod:`smoothid.check.tables`). Nothing here is numerical beyond
+bookkeeping.
+"""
+
+from __future__ import annotations
+
+import sys
+import types
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from smoothid.engine.discretize import Discretization
+from smoothid.engine.identify import IdentifyOptions
+from smoothid.errors import InputError
+from smoothid.io import Config, load_config, read_record
+from smoothid.methods import METHODS
+
+from .noise import NoiseLevel, estimate_noise_sigma
+from .problem import CheckProblem, build_problem
+from .result import CheckResult
+from .run import identify_check
+from .tables import initial_check_table, parameter_table, residual_table, smoothed_table
+
+__all__ = ["CheckOptions", "CheckProblem", "CheckResult", "NoiseLevel", "check", "build_problem",
+           "estimate_noise_sigma"]
+
+
+@dataclass(frozen=True)
+class CheckOptions:
+    """Options of :func:`check`.
+
+    Attributes:
+        identify: engine options (discretisation, stopping rules, uncertainty).
+        relax_noise: replace estimated output noise levels by residual RMS and re-identify once.
+    """
+
+    identify: IdentifyOptions = IdentifyOptions(discretization=Discretization(substeps=1, input_hold="linear"))
+    relax_noise: bool = True
+
+
+def _warnings(problem: CheckProblem, res, residual_stats: pd.DataFrame) -> list[str]:
+    warnings = list(res.warnings)
+    if not res.converged:
+        warnings.insert(0, f"the identification did not converge: {res.message}")
+    for row in residual_stats.itertuples():
+        if row.noise_source == "config" and not (0.5 < row.ratio < 2.0):
+            warnings.append(
+                f"residual RMS of {row.channel} is {row.ratio:.2f} times the configured noise level: "
+                "the [noise] entry or the model may be wrong, and standard errors scale with it"
+            )
+    return warnings
+
+
+def check(
+    source,
+    config: Config | str | Path | None = None,
+    *,
+    estimate=None,
+    format: str | None = None,  # noqa: A002
+    t_from: float | None = None,
+    t_to: float | None = None,
+    method: str = "smoothing",
+    allow_truncated: bool = False,
+    options: CheckOptions = CheckOptions(),
+    progress=None,
+) -> CheckResult:
+    """Check a flight record for kinematic consistency and identify its sensor errors.
+
+    Args:
+        source: a file path (CSV, Parquet, MAT, ULog, DataFlash) or a pandas DataFrame laid
+            out like the CSV (column ``time`` and canonical channels, SI).
+        config: a :class:`~smoothid.io.Config`, a path to a TOML file, or None (defaults).
+        estimate: override of ``[estimate] parameters``: ``"p.bias,phi.scale"`` or a list.
+        format, t_from, t_to: passed to :func:`smoothid.io.read_record`.
+        method: ``"smoothing"`` (the paper's algorithm) or a comparison, see
+            :data:`smoothid.methods.METHODS`.
+        allow_truncated: read a damaged autopilot log up to the damage instead of failing.
+        options: see :class:`CheckOptions`.
+        progress: ``progress(stage, iteration, cost)`` callback.
+
+    Raises:
+        InputError: bad input (the message names the file, column or key).
+    """
+    if method not in METHODS:
+        raise InputError(f"--method: unknown method '{method}' (expected one of {', '.join(METHODS)})")
+    if not isinstance(config, Config):
+        config = load_config(config)
+    config = config.merge_estimate(estimate)
+    record = read_record(source, config, format=format, t_from=t_from, t_to=t_to, allow_truncated=allow_truncated)
+    problem = build_problem(record, config)
+    opts = options.identify
+    problem, res, relaxations = identify_check(problem, method, opts, options.relax_noise, progress)
+    residual_stats = residual_table(problem, res)
+    return CheckResult(
+        problem=problem,
+        engine=res,
+        parameters=parameter_table(res),
+        smoothed=smoothed_table(problem, res),
+        residual_stats=residual_stats,
+        correlation=pd.DataFrame(res.correlation, index=list(res.names), columns=list(res.names)),
+        initial_check=initial_check_table(problem, opts.discretization),
+        warnings=_warnings(problem, res, residual_stats),
+        method=method,
+        relaxations=relaxations,
+    )
+
+
+class _CallableModule(types.ModuleType):
+    """``smoothid.check`` is this package and, called, the function :func:`check`: the public
+    API ``smoothid.check(source, config)`` and the package layout keep the same name."""
+
+    def __call__(self, *args, **kwargs) -> CheckResult:
+        return check(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

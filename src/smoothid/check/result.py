@@ -1,0 +1,98 @@
+"""The result of a consistency check: the engine's result, the tables, and ``parameters.json``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import pandas as pd
+
+from smoothid.engine.result import IdentificationResult
+from smoothid.io import FlightRecord
+
+from .problem import CheckProblem
+
+__all__ = ["CheckResult"]
+
+
+@dataclass(frozen=True, eq=False)
+class CheckResult:
+    """Result of a consistency check, with tables as pandas DataFrames.
+
+    Attributes:
+        problem: the problem solved (with the noise levels of the last identification).
+        engine: the identification result (estimates, uncertainty, trajectory, counters).
+        parameters: one row per estimated error: ``name, channel, kind, value, stderr, unit``
+            (SI) and ``display_value, display_stderr, display_unit`` (deg, deg/s, g, m);
+            scale factors are dimensionless and reported as they are (Eq. 12).
+        smoothed: one row per record row (see :mod:`smoothid.check.tables`).
+        residual_stats: per output channel: samples used, mean, standard deviation and RMS of
+            the residual, the noise level assumed, and RMS / assumed.
+        correlation: correlation matrix of the estimates.
+        initial_check: the record integrated with nominal parameters (Figs. 2 and 3):
+            ``time``, states, and ``integrated.<ch>`` for every output channel.
+        warnings: everything a user must know before trusting the numbers.
+        method: the identification method's name.
+        relaxations: noise-relaxation passes (0 or 1).
+    """
+
+    problem: CheckProblem
+    engine: IdentificationResult
+    parameters: pd.DataFrame
+    smoothed: pd.DataFrame
+    residual_stats: pd.DataFrame
+    correlation: pd.DataFrame
+    initial_check: pd.DataFrame
+    warnings: list[str] = field(default_factory=list)
+    method: str = "smoothing"
+    relaxations: int = 0
+
+    @property
+    def converged(self) -> bool:
+        return self.engine.converged
+
+    @property
+    def record(self) -> FlightRecord:
+        return self.problem.record
+
+    def summary(self) -> str:
+        return self.engine.summary()
+
+    def to_json(self) -> dict:
+        """The content of ``parameters.json``."""
+        e = self.engine
+        params = {}
+        for row in self.parameters.itertuples():
+            params[row.name] = {
+                "value": float(row.value),
+                "stderr": float(row.stderr),
+                "unit": row.unit,
+                "display": {"value": float(row.display_value), "stderr": float(row.display_stderr),
+                            "unit": row.display_unit},
+            }
+        return {
+            "converged": bool(e.converged),
+            "status": e.status.name.lower(),
+            "cost": float(e.cost),
+            "iterations": int(e.iterations),
+            "parameters": params,
+            "method": self.method,
+            "solver": e.method,
+            "message": e.message,
+            "passes": int(e.passes),
+            "state_dimension": int(e.state_dimension),
+            "smoothings": int(e.smoothings),
+            "smoother_iterations": int(e.smoother_iterations),
+            "gradient_norm": float(e.gradient_norm),
+            "cost_history": [float(c) for c in e.cost_history],
+            "noise_relaxations": self.relaxations,
+            "correlation": {
+                "names": list(self.correlation.index),
+                "matrix": self.correlation.to_numpy().tolist(),
+            },
+            "noise": {k: {"sigma": v.sigma, "source": v.source} for k, v in self.problem.levels.items()},
+            "samples": {k: dict(v) for k, v in self.record.counts.items()},
+            "warnings": list(self.warnings),
+            "timing": {"compile_s": float(e.compile_time), "run_s": float(e.run_time)},
+            "source": str(self.record.source),
+            "notes": list(self.record.notes),
+        }

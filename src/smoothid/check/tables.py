@@ -1,0 +1,119 @@
+"""The tables of a check, in the units a flight-test engineer reads.
+
+* parameters: one row per estimated error, SI and display units (Table 1 of the paper);
+* smoothed: one row per record row: the smoothed states, V/alpha/beta from them, and per channel
+  ``model.<ch>`` (the model's value of the true quantity; for inputs the smoothed rate or
+  specific force, noise removed) and ``corrected.<ch>`` (the measurement with the identified
+  Eq. (12) errors removed, ``(measured - bias) / scale``);
+* residual statistics per output channel;
+* the initial check: the record integrated with nominal parameters (Figs. 2 and 3).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from smoothid import channels
+from smoothid.aircraft.kinematic import INPUT_CHANNELS, STATE_NAMES, air_data_along, corrected_inputs
+from smoothid.engine.discretize import Discretization
+from smoothid.engine.result import IdentificationResult
+from smoothid.engine.smoother import outputs_along, rollout
+
+from .problem import CheckProblem
+
+__all__ = ["parameter_table", "smoothed_table", "residual_table", "initial_check_table", "display"]
+
+
+def display(channel: str, kind: str) -> tuple[str, str, float]:
+    """(SI unit, display unit, factor) for a parameter of ``channel`` of kind bias or scale."""
+    if kind == "scale":
+        return "1", "1", 1.0
+    ch = channels.channel(channel)
+    return ch.si_unit, ch.display_unit, ch.display_factor
+
+
+def parameter_table(res: IdentificationResult) -> pd.DataFrame:
+    rows = []
+    for name, value, err in zip(res.names, res.estimates, res.stderr):
+        channel, kind = name.rsplit(".", 1)
+        si, du, f = display(channel, kind)
+        rows.append(dict(name=name, channel=channel, kind=kind, value=float(value), stderr=float(err), unit=si,
+                         display_value=float(value) * f, display_stderr=float(err) * f, display_unit=du,
+                         initial=float(res.initial_theta_full[res.full_names.index(name)])))
+    return pd.DataFrame(rows, columns=["name", "channel", "kind", "value", "stderr", "unit", "display_value",
+                                       "display_stderr", "display_unit", "initial"])
+
+
+def _scale_bias(res: IdentificationResult, channel: str) -> tuple[float, float]:
+    return res.value(f"{channel}.scale"), res.value(f"{channel}.bias")
+
+
+_corrected_inputs_along = jax.jit(jax.vmap(corrected_inputs, in_axes=(0, None, 0)))
+
+
+def smoothed_table(problem: CheckProblem, res: IdentificationResult) -> pd.DataFrame:
+    model, rec = problem.model, problem.record
+    cols: dict[str, np.ndarray] = {"time": rec.time}
+    for i, s in enumerate(STATE_NAMES):
+        cols[s] = res.states[:, i]
+    theta_full = jnp.asarray(res.theta_full)
+    theta = model.split(theta_full)[0]
+    u = jnp.asarray(rec.inputs_array())
+    t = jnp.asarray(rec.time)
+    states = jnp.asarray(res.states)
+    vab = np.asarray(air_data_along(states, u, theta, jnp.asarray(problem.spec.lever_arm)))
+    for i, s in enumerate(("V", "alpha", "beta")):
+        cols[s] = vab[:, i]
+    w_rows = np.concatenate([res.noise, res.noise[-1:]], axis=0)  # w_k is held over [t_k, t_k+1]
+    true_inputs = np.asarray(_corrected_inputs_along(u, theta, jnp.asarray(w_rows)))
+    h_true = np.asarray(outputs_along(model, states, u, theta_full, t, true_outputs=True))
+    for i, c in enumerate(INPUT_CHANNELS):
+        s, b = _scale_bias(res, c)
+        cols[f"model.{c}"] = true_inputs[:, i]
+        cols[f"corrected.{c}"] = (rec.channels[c].to_numpy(dtype=float) - b) / s
+    for j, c in enumerate(problem.outputs):
+        s, b = _scale_bias(res, c)
+        cols[f"model.{c}"] = h_true[:, j]
+        cols[f"corrected.{c}"] = (rec.channels[c].to_numpy(dtype=float) - b) / s
+    return pd.DataFrame(cols)
+
+
+def residual_table(problem: CheckProblem, res: IdentificationResult) -> pd.DataFrame:
+    rows = []
+    for j, c in enumerate(problem.outputs):
+        r = res.residuals[:, j]
+        r = r[np.isfinite(r)]
+        ch = channels.channel(c)
+        f = ch.display_factor
+        sigma = problem.levels[c].sigma
+        rms = float(np.sqrt(np.mean(r**2))) if r.size else float("nan")
+        rows.append(dict(channel=c, samples=int(r.size), mean=float(np.mean(r)) * f if r.size else np.nan,
+                         std=float(np.std(r)) * f if r.size else np.nan, rms=rms * f,
+                         assumed_sigma=sigma * f, ratio=rms / sigma,
+                         noise_source=problem.levels[c].source, unit=ch.display_unit))
+    return pd.DataFrame(rows)
+
+
+@partial(jax.jit, static_argnames=("model", "disc"))
+def _integrate_nominal(model, disc, x0, data):
+    theta = model.default_full_parameters()
+    xs = rollout(model, disc, x0, jnp.zeros((data.N - 1, model.q)), theta, data)
+    theta_m = model.split(theta)[0]
+    y = jax.vmap(model.measurement, in_axes=(0, 0, None, 0))(xs, data.u, theta_m, data.t)
+    return xs, y
+
+
+def initial_check_table(problem: CheckProblem, disc: Discretization) -> pd.DataFrame:
+    """Figs. 2 and 3: integrate the measured rates and accelerations, nominal parameters."""
+    xs, y = _integrate_nominal(problem.model, disc, jnp.asarray(problem.x0_guess), problem.data)
+    cols = {"time": problem.record.time}
+    for i, s in enumerate(STATE_NAMES):
+        cols[s] = np.asarray(xs[:, i])
+    for j, c in enumerate(problem.outputs):
+        cols[f"integrated.{c}"] = np.asarray(y[:, j])
+    return pd.DataFrame(cols)
