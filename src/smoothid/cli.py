@@ -180,20 +180,11 @@ def demo_command(
 
 
 def _enable_compilation_cache():
-    """Keep compiled kernels between runs (``$XDG_CACHE_HOME/smoothid/jax``); a second check of
-    the same kind of record then skips most of the compilation. ``SMOOTHID_NO_CACHE=1`` opts out."""
-    import os
+    """The persistent JAX compilation cache (:func:`smoothid.engine.cache.enable_compilation_cache`,
+    the one definition shared with the batch workers)."""
+    from smoothid.engine.cache import enable_compilation_cache
 
-    if os.environ.get("SMOOTHID_NO_CACHE"):
-        return
-    import jax
-
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    try:
-        jax.config.update("jax_compilation_cache_dir", os.path.join(base, "smoothid", "jax"))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    except Exception:  # pragma: no cover - an old JAX without the option: run uncached
-        pass
+    enable_compilation_cache()
 
 
 def main(argv: list[str] | None = None) -> int:

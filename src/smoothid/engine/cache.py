@@ -13,12 +13,13 @@ recently used entries are dropped); a dropped entry is simply rebuilt when next 
 
 from __future__ import annotations
 
+import os
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from threading import Lock
 from typing import TypeVar
 
-__all__ = ["KernelCache", "MODELS", "KERNELS"]
+__all__ = ["KernelCache", "MODELS", "KERNELS", "enable_compilation_cache", "compilation_cache_dir"]
 
 T = TypeVar("T")
 
@@ -65,3 +66,34 @@ class KernelCache:
 MODELS = KernelCache("models", 64)
 #: Ahead-of-time compiled kernels (``(kernel, model, static options, shapes) -> compiled``).
 KERNELS = KernelCache("kernels", 512)
+
+
+def compilation_cache_dir() -> str | None:
+    """Where JAX's persistent compilation cache lives: ``$XDG_CACHE_HOME/smoothid/jax``
+    (``~/.cache/smoothid/jax``), or None when ``SMOOTHID_NO_CACHE`` is set."""
+    if os.environ.get("SMOOTHID_NO_CACHE"):
+        return None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "smoothid", "jax")
+
+
+def enable_compilation_cache() -> str | None:
+    """Keep compiled kernels between processes (:func:`compilation_cache_dir`); a second check of
+    the same kind of record then skips most of the compilation. ``SMOOTHID_NO_CACHE=1`` opts out.
+
+    Called by the command line at start and by every batch worker before its first flight
+    (processes of one machine, or of a cluster with a shared home, share the cache). The
+    library itself never calls it: importing smoothid leaves JAX's configuration alone.
+    Returns the folder used, or None.
+    """
+    folder = compilation_cache_dir()
+    if folder is None:
+        return None
+    import jax
+
+    try:
+        jax.config.update("jax_compilation_cache_dir", folder)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    except Exception:  # pragma: no cover - an old JAX without the option: run uncached
+        return None
+    return folder
