@@ -95,4 +95,5 @@ class CheckResult:
             "timing": {"compile_s": float(e.compile_time), "run_s": float(e.run_time)},
             "source": str(self.record.source),
             "notes": list(self.record.notes),
+            "meta": dict(self.record.meta),
         }

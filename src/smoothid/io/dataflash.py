@@ -17,6 +17,12 @@ ArduPilot (time: ``TimeUS``):
     (deg/s) + XKF2 AX/AY/AZ (m/s^2), else NKF1 + NKF2 AZbias, else EKF1 + EKF2 AZ1bias.
 
 ``[channels]`` entries add or replace outputs from ``"MESSAGE.Field"`` (raw logged value).
+
+``meta`` (:mod:`smoothid.io._meta`): ArduPilot's board line in ``MSG`` (``"<board> <uid>"``) gives
+``airframe`` and ``hardware``, ``VER.FWS`` or the ``MSG`` starting with ``Ardu`` the ``firmware``;
+PX4 sdlog2 ``VER.Arch`` and ``VER.FwGit`` give ``hardware`` and ``firmware`` (it logs no unique
+id). ``start_time`` is the UTC of the first IMU sample from the first 3D fix's GNSS time
+(ArduPilot ``GPS.GWk``/``GMS``, GPS time less the leap seconds; sdlog2 ``GPS.GPSTime``, UTC).
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ import pandas as pd
 
 from smoothid.errors import InputError
 from smoothid.io._geo import geodetic_to_local, wrap_2pi
+from smoothid.io._meta import ardupilot_board, gps_week_to_unix_us, start_time_iso
 from smoothid.io._multirate import Stream, assemble, gnss_velocity_streams, log_mappings, quiet
 from smoothid.io.config import Config
 from smoothid.io.record import ESTIMATED_ATTITUDE_NOTE, FlightRecord
@@ -65,6 +72,9 @@ _AP = {
     "EKF2": [("AZ1bias", "cm/s^2")],
 }
 _EKF_CORE = ("XKF1", "XKF2", "NKF1", "NKF2")
+_TEXT = ("MSG", "VER")  # text messages kept for meta (the first _MAX_TEXTS of each)
+_MAX_TEXTS = 100
+_GNSS_TIME = ("GPSTime", "GWk", "GMS")  # GNSS time fields, read when the log's GPS has them
 _NO_CONVERSION = ("Lat", "Lon", "Lng")  # degrees of latitude/longitude stay degrees
 # preset unit -> SI unit of the channel it feeds
 _TARGET = {"rad/s": "rad/s", "deg/s": "rad/s", "m/s^2": "m/s^2", "cm/s^2": "m/s^2",
@@ -108,7 +118,8 @@ def _si_factor(r, msg: str, field: str, default: str) -> float:
 def _collect(r, preset: dict, px4: bool, source: str):
     """Per message: time (s) and one float array per preset field (SI, plus ``raw:<field>``)."""
     rows: dict[str, list] = {m: [] for m in preset if m in r.name_to_id}
-    types = list(rows) + (["TIME"] if px4 else [])
+    texts: dict[str, list[dict]] = {m: [] for m in _TEXT if m in r.name_to_id}
+    types = list(rows) + (["TIME"] if px4 else []) + list(texts)
     checked: set[str] = set()
     fields = {m: [f for f, _ in preset[m]] for m in rows}
     t_now = None
@@ -119,6 +130,10 @@ def _collect(r, preset: dict, px4: bool, source: str):
         if m is None:
             break
         name = m.get_type()
+        if name in texts:
+            if len(texts[name]) < _MAX_TEXTS:
+                texts[name].append(m.to_dict())
+            continue
         if px4:
             if name == "TIME":
                 t_now = m.StartTime * 1e-6
@@ -162,7 +177,41 @@ def _collect(r, preset: dict, px4: bool, source: str):
                 if fac != 1.0:
                     d[f] = d[f] * fac
         out[name] = d
-    return out, before_time, skipped_types
+    return out, before_time, skipped_types, texts
+
+
+def _meta(data: dict, texts: dict[str, list[dict]], px4: bool, imu_t0: float) -> dict[str, str]:
+    """airframe, hardware, firmware, start_time (see the module docstring)."""
+    meta: dict[str, str] = {}
+    ver = texts.get("VER", [{}])[0] if texts.get("VER") else {}
+    if px4:
+        if str(ver.get("Arch", "")).strip():
+            meta["hardware"] = str(ver["Arch"]).strip()
+        if str(ver.get("FwGit", "")).strip():
+            meta["firmware"] = str(ver["FwGit"]).strip()
+    else:
+        msgs = [str(m.get("Message", "")) for m in texts.get("MSG", [])]
+        board = ardupilot_board(msgs)
+        if board is not None:
+            meta["hardware"], meta["airframe"] = board
+        fws = str(ver.get("FWS", "")).strip() or next((m.strip() for m in msgs if m.startswith("Ardu")), "")
+        if fws:
+            meta["firmware"] = fws
+    g = data.get("GPS")
+    if g is not None:
+        fix = g["Fix" if px4 else "Status"] >= 3
+        if px4 and "GPSTime" in g:
+            utc = np.where(fix, g["GPSTime"], np.nan)
+        elif not px4 and "GWk" in g and "GMS" in g:
+            utc = np.array([gps_week_to_unix_us(w, ms) if f and w > 0 else np.nan
+                            for w, ms, f in zip(g["GWk"], g["GMS"], fix)])
+        else:
+            utc = None
+        if utc is not None:
+            start = start_time_iso(utc, g["t"] * 1e6, imu_t0 * 1e6)
+            if start is not None:
+                meta["start_time"] = start
+    return meta
 
 
 def _gnss(d: dict, fix_field: str, lon_field: str, config: Config, notes: list[str]) -> list[Stream]:
@@ -258,8 +307,11 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
                 )
             if all(f != fld for f, _ in preset.setdefault(msg, [])):
                 preset[msg].append((fld, ""))
+        if "GPS" in r.name_to_id and "GPS" in preset:
+            gps_cols = r.formats[r.name_to_id["GPS"]].columns
+            preset["GPS"] += [(f, "") for f in _GNSS_TIME if f in gps_cols and all(f != p for p, _ in preset["GPS"])]
         with quiet():
-            data, before_time, skipped_types = _collect(r, preset, px4, source)
+            data, before_time, skipped_types, texts = _collect(r, preset, px4, source)
     finally:
         with contextlib.suppress(Exception):  # BufferError if pymavlink still holds a view
             r.data_map.close()
@@ -310,4 +362,4 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
         streams.append(Stream(ch, data[msg]["t"], data[msg]["raw:" + fld] * factor))
         notes.append(f"{ch} from {msg}.{fld} ([channels])")
     return assemble(source, imu["t"], chans, streams, config, t_from=t_from, t_to=t_to, notes=notes,
-                    onboard_biases=biases)
+                    onboard_biases=biases, meta=_meta(data, texts, px4, float(imu["t"][0])))

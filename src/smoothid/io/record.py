@@ -57,6 +57,9 @@ class FlightRecord:
         onboard_biases: the autopilot's own bias estimates, columns ``time`` and
             ``<input>.bias`` (SI), at their own times within the segment; None if not logged.
         notes: what the reader decided (segment, reference point, presets, dropped data).
+        meta: what the log says about the flight itself, each key only where it says it:
+            ``airframe``, ``hardware``, ``firmware``, ``start_time`` (ISO 8601 UTC); see
+            :mod:`smoothid.io._meta`. Empty for CSV, Parquet and MAT files.
     """
 
     source: str
@@ -65,6 +68,7 @@ class FlightRecord:
     counts: dict[str, dict]
     onboard_biases: pd.DataFrame | None = None
     notes: list[str] = field(default_factory=list)
+    meta: dict[str, str] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
@@ -129,6 +133,7 @@ def finish(
     notes: list[str] | None = None,
     row_label: Callable[[int], str] = lambda i: f"row {i + 1}",
     rows: np.ndarray | None = None,
+    meta: Mapping[str, str] | None = None,
 ) -> FlightRecord:
     """Select the segment, validate and build the record.
 
@@ -230,4 +235,5 @@ def finish(
             biases = None
         elif len(biases) < len(onboard_biases):
             notes.append(f"onboard biases: {len(biases)} of {len(onboard_biases)} estimates fall in the segment")
-    return FlightRecord(source=source, time=t, channels=frame, counts=counts, onboard_biases=biases, notes=notes)
+    return FlightRecord(source=source, time=t, channels=frame, counts=counts, onboard_biases=biases, notes=notes,
+                        meta=dict(meta or {}))

@@ -19,6 +19,10 @@ estimator_sensor_bias gyro/accel_bias   onboard_biases p.bias ... az.bias
 =====================================  ==============================================
 
 ``[channels]`` entries add or replace outputs from ``"topic.field"`` (instance 0).
+
+``meta`` (:mod:`smoothid.io._meta`): ``hardware`` = ``ver_hw``, ``airframe`` = ``ver_hw sys_uuid``,
+``firmware`` = ``sys_name ver_sw``, ``start_time`` = UTC of the header's ``start_timestamp``
+from the GNSS topic's ``time_utc_usec`` (at ``timestamp + timestamp_time_relative``).
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ import pandas as pd
 
 from smoothid.errors import InputError
 from smoothid.io._geo import geodetic_to_local, quat_to_euler, wrap_2pi
+from smoothid.io._meta import start_time_iso
 from smoothid.io._multirate import Stream, assemble, gnss_velocity_streams, log_mappings, quiet
 from smoothid.io.config import Config
 from smoothid.io.record import ESTIMATED_ATTITUDE_NOTE, FlightRecord
@@ -75,6 +80,31 @@ def _time(d: dict) -> np.ndarray:
     if ts is None or not np.any(ts):
         ts = d["timestamp"]
     return np.asarray(ts, dtype=np.float64) * 1e-6
+
+
+def _meta(ulog, gps: dict | None) -> dict[str, str]:
+    """airframe, hardware, firmware, start_time from the header's info and the GNSS time."""
+    info = ulog.msg_info_dict
+    hw, uuid = str(info.get("ver_hw", "")).strip(), str(info.get("sys_uuid", "")).strip()
+    meta: dict[str, str] = {}
+    if hw:
+        meta["hardware"] = hw
+    if uuid:
+        meta["airframe"] = f"{hw} {uuid}".strip()
+    sw = " ".join(str(info[k]).strip() for k in ("sys_name", "ver_sw") if str(info.get(k, "")).strip())
+    if sw:
+        meta["firmware"] = sw
+    if gps is not None and "time_utc_usec" in gps and len(gps["timestamp"]):
+        boot = np.asarray(gps["timestamp"], dtype=np.float64)
+        if "timestamp_time_relative" in gps:
+            boot = boot + np.asarray(gps["timestamp_time_relative"], dtype=np.float64)
+        utc = np.asarray(gps["time_utc_usec"], dtype=np.float64)
+        if "fix_type" in gps:
+            utc = np.where(np.asarray(gps["fix_type"]) >= 2, utc, np.nan)
+        start = start_time_iso(utc, boot, float(ulog.start_timestamp))
+        if start is not None:
+            meta["start_time"] = start
+    return meta
 
 
 def read_ulog(path: str | Path, config: Config, *, t_from=None, t_to=None, allow_truncated=False) -> FlightRecord:
@@ -214,4 +244,5 @@ def read_ulog(path: str | Path, config: Config, *, t_from=None, t_to=None, allow
         streams = [s for s in streams if s.channel != ch]
         streams.append(Stream(ch, _time(d), np.asarray(d[fld], dtype=np.float64) * factor))
         notes.append(f"{ch} from {topic}.{fld} ([channels])")
-    return assemble(source, imu_t, chans, streams, config, t_from=t_from, t_to=t_to, notes=notes, onboard_biases=biases)
+    return assemble(source, imu_t, chans, streams, config, t_from=t_from, t_to=t_to, notes=notes, onboard_biases=biases,
+                    meta=_meta(ulog, gps))
