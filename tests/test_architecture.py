@@ -104,3 +104,6 @@ def test_layers():
             assert not bad, f"{name} imports {bad}: reading data must not need the engine"
         if name.startswith("smoothid.methods"):
             assert "smoothid.check" not in deps and not any(d.startswith("smoothid.check.") for d in deps), name
+        if not name.startswith(("smoothid.batch", "smoothid.cli")) and name != "smoothid":
+            bad = sorted(d for d in deps if d.startswith("smoothid.batch"))
+            assert not bad, f"{name} imports {bad}: the fleet batch sits above the check and the report"

@@ -8,17 +8,21 @@ jax.config.update("jax_enable_x64", True)
 __version__ = "0.1.0"
 
 
-__all__ = ["check", "CheckResult", "__version__"]
+__all__ = ["batch", "check", "CheckResult", "__version__"]
 
 
 def __getattr__(name):
     # The application API is imported on first use, so that `import smoothid.io` stays light.
     # `smoothid.check` is the package smoothid/check/, which is callable: smoothid.check(...)
-    # runs smoothid.check.check(...).
+    # runs smoothid.check.check(...); smoothid.batch likewise.
     if name == "check":
         import importlib
 
         return importlib.import_module("smoothid.check")
+    if name == "batch":
+        import importlib
+
+        return importlib.import_module("smoothid.batch")
     if name == "CheckResult":
         from smoothid.check import CheckResult
 

@@ -1,7 +1,9 @@
 """The ``smoothid`` command line: parse, call the Python API, print. No logic of its own.
 
 Exit codes: 0 success; 2 bad input (one line on stderr naming the file, column or key); 3 the
-identification did not converge (the outputs and the report are still written).
+identification did not converge (the outputs and the report are still written); for
+``smoothid batch``, 3 when any flight failed or did not converge (the fleet files are still
+written) and 130 when interrupted (finished flights are kept).
 """
 
 from __future__ import annotations
@@ -133,6 +135,45 @@ def check_command(
         console.print(f"outputs in {out} ({elapsed:.1f} s)", markup=False)
     if not result.converged:
         err_console.print(f"smoothid: the identification did not converge: {result.engine.message}", markup=False)
+        raise typer.Exit(3)
+
+
+@app.command("batch")
+def batch_command(
+    inputs: list[str] = typer.Argument(..., help="Flight records, or folders searched recursively for every supported format."),
+    config: Optional[str] = typer.Option(None, "--config", "-c", help="TOML configuration, the same for every flight."),
+    out: Path = typer.Option(Path("smoothid-fleet"), "--out", "-o", help="Output folder: <name>/ per flight, fleet.parquet, fleet.csv, fleet.html."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:port); default: a local cluster."),
+    workers: Optional[int] = typer.Option(None, "--workers", "-w", min=1, help="Local worker processes (default: one per core); with --scheduler, wait for that many."),
+    force: bool = typer.Option(False, "--force", help="Run every flight, even those whose outputs are newer than input and configuration."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or summary."),
+):
+    """Check a fleet of flights on Dask; per-flight outputs plus fleet.parquet, fleet.csv, fleet.html."""
+    from smoothid.batch import BatchInterrupted, batch
+    from smoothid.batch.progress import RichProgress
+
+    try:
+        with RichProgress(err_console, disable=quiet) as bar:
+            res = batch(inputs, config, out, scheduler=scheduler, workers=workers, force=force, progress=bar.update)
+    except InputError as exc:
+        _fail(str(exc))
+    except BatchInterrupted as exc:
+        err_console.print(f"smoothid: interrupted; {len(exc.result.ran)} flights finished this run are kept, "
+                          f"fleet files in {out}; rerun to do the rest", markup=False)
+        raise typer.Exit(130)
+    failed, not_converged = res.failed, res.not_converged
+    if not quiet:
+        flights = res.fleet.drop_duplicates("flight")
+        for row in flights[flights["status"] == "error"].itertuples():
+            err_console.print(f"failed: {row.flight}: {row.error}", markup=False, soft_wrap=True)
+        for name in not_converged:
+            err_console.print(f"not converged: {name}", markup=False)
+        departing = res.fleet.loc[res.fleet["departs"], "flight"].nunique()
+        console.print(f"{len(res.flights)} flights ({len(res.ran)} checked, {len(res.kept)} kept): "
+                      f"{len(res.flights) - len(failed) - len(not_converged)} ok, {len(not_converged)} not converged, "
+                      f"{len(failed)} failed, {departing} departing from the fleet; {res.paths['html']} "
+                      f"({res.wall_s:.1f} s)", markup=False)
+    if failed or not_converged:
         raise typer.Exit(3)
 
 
