@@ -10,6 +10,7 @@ the moment it is done) and the fleet files are rewritten from whatever is finish
 
 from __future__ import annotations
 
+import logging
 import os
 import time
 import uuid
@@ -127,7 +128,8 @@ def _connect(client, scheduler, workers):
                                  f"{CONNECT_TIMEOUT:g} s ({type(exc).__name__})") from None
         return c, [c]
     n = int(workers) if workers else default_workers()
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                           silence_logs=logging.ERROR)
     c = Client(cluster, set_as_default=False)
     return c, [c, cluster]
 
