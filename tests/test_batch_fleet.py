@@ -121,9 +121,9 @@ def test_failure_messages_are_one_line_and_name_the_file():
 
 
 def test_robust_mean_resists_an_outlier():
-    # Four flights at 0, one at 10, all s = 1; the median and MAD are 0, so tau = 0. The Huber
-    # estimate then solves 4 mu = k (10 - mu) / (10 - mu) * ... i.e. mu = k / 4 (by hand: the
-    # outlier's weight is k / (10 - mu), and 4 mu (10 - mu) = k (10 - mu)).
+    # Four flights at 0, one at 10, all s = 1: the standardised residuals' median is |mu| < 1/1.4826,
+    # so tau = 0. The outlier's Huber weight is k / (10 - mu), and sum w (x - mu) = 0 reads
+    # -4 mu + k = 0 (by hand): mu = k / 4.
     mu, s_mu, tau = robust_mean([0, 0, 0, 0, 10], [1, 1, 1, 1, 1])
     assert tau == 0.0
     assert mu == pytest.approx(HUBER_K / 4, rel=1e-9)
@@ -132,11 +132,16 @@ def test_robust_mean_resists_an_outlier():
 
 
 def test_flight_to_flight_spread_widens_the_band():
-    # Values -2..2 with s = 0.1: the spread (1.4826 MAD = 1.4826) dominates; a plain 3-s.e. test
-    # would mark four of five flights, this marks none.
+    # Values -2..2 with s = 0.1 about mu = 0: the median |x| is 1, so unit robust scale needs
+    # 1.4826 / sqrt(0.01 + tau^2) = 1. A plain 3-s.e. test would mark four of five flights.
     mu, s_mu, tau = robust_mean([-2, -1, 0, 1, 2], [0.1] * 5)
     assert mu == pytest.approx(0.0, abs=1e-12)
-    assert tau == pytest.approx(math.sqrt(1.4826**2 - 0.01), rel=1e-12)
+    assert tau == pytest.approx(math.sqrt(1.4826**2 - 0.01), rel=1e-9)
+    t = fleet_table([r for i, x in enumerate([-2, -1, 0, 1, 2])
+                     for r in flight_rows(f"f{i}", "f", _params({"p.bias": (x, 0.1)}))])
+    assert not t["departs"].any()
+    # Flights whose large scatter their own standard errors explain add no spread.
+    assert robust_mean([0.0, 2.0, -2.0, 0.0, 0.0], [0.1, 2.0, 2.0, 0.1, 0.1])[2] == 0.0
     assert robust_mean([1.0, 2.0], [0.1, 0.1]) is None  # too few flights
     assert robust_mean([1.0, 2.0, np.nan, 3.0], [0.1, 0.1, 0.1, 0.0]) is None  # NaN and s = 0 do not count
 
@@ -246,3 +251,23 @@ def test_fleet_page_lists_failed_and_departing_flights_with_links():
     assert 'href="f02/report.html"' not in html  # no report, no link
     assert html.count("<img ") == 2  # one figure per parameter
     assert "AF A" in html and "AF B" in html
+
+
+# --- the command line, before any cluster ----------------------------------------------------
+
+
+def test_bad_batch_input_is_a_one_line_error_without_a_cluster(tmp_path):
+    from typer.testing import CliRunner
+
+    from smoothid.cli import app
+
+    runner = CliRunner()
+    _touch(tmp_path / "logs" / "f.csv", "time,p\n0,0\n")
+    bad_cfg = _touch(tmp_path / "bad.toml", "[estimate]\nparameters = 3\n")
+    for args, needle in ((["batch", str(tmp_path / "nope")], "nope: file or folder not found"),
+                         (["batch", str(tmp_path / "logs"), "--config", str(bad_cfg)], "bad.toml")):
+        res = runner.invoke(app, args + ["--out", str(tmp_path / "out"), "-q"])
+        assert res.exit_code == 2, (args, res.exit_code, res.stderr)
+        err = res.stderr.strip()
+        assert "Traceback" not in res.stderr and "\n" not in err and needle in err, (args, err)
+    assert not (tmp_path / "out" / "fleet.parquet").exists()

@@ -8,9 +8,12 @@ that flight says. A failed flight has one row, ``status = "error"``, with its me
 the flights that converged: flight ``i`` reports ``x_i`` with standard error ``s_i``; the model
 is ``x_i = mu + b_i + e_i`` with ``e_i ~ N(0, s_i^2)`` (the flight's own estimation error) and
 ``b_i ~ N(0, tau^2)`` (the flight-to-flight spread a healthy sensor still has: turn-on bias
-repeatability, temperature). ``tau^2`` is the robust total variance (``1.4826 MAD``, squared)
-less the typical ``s_i^2``, floored at 0; ``mu`` is the Huber M-estimate (``k = 1.345``) with
-weights ``1 / (s_i^2 + tau^2)``, and ``s_mu`` its standard error. A flight *departs* when
+repeatability, temperature). ``mu`` is the Huber M-estimate (``k = 1.345``) with weights
+``1 / (s_i^2 + tau^2)``, ``s_mu`` its standard error, and ``tau^2`` the smallest value at
+which the standardised residuals ``(x_i - mu) / sqrt(s_i^2 + tau^2)`` have a robust scale
+(``1.4826`` times their median absolute value) of 1: 0 when the flights scatter no more than
+their standard errors say (a robust counterpart of the Paule-Mandel estimator, which an
+outlier cannot inflate); the two are iterated together. A flight *departs* when
 
     |x_i - mu| > 3 sqrt(s_i^2 + tau^2 + s_mu^2),
 
@@ -100,6 +103,36 @@ def flight_rows(name: str, source: str, parameters: dict | None = None, error: s
     return rows
 
 
+def _huber(x: np.ndarray, v: np.ndarray, mu: float) -> tuple[float, np.ndarray]:
+    """Huber M-estimate of the location of ``x`` (variances ``v``), from ``mu``; and its weights."""
+    w = 1.0 / v
+    for _ in range(200):
+        r = (x - mu) / np.sqrt(v)
+        w = (1.0 / v) * np.minimum(1.0, HUBER_K / np.maximum(np.abs(r), 1e-300))
+        new = float(np.sum(w * x) / np.sum(w))
+        done = abs(new - mu) <= 1e-12 * math.sqrt(float(np.min(v)))
+        mu = new
+        if done:
+            break
+    return mu, w
+
+
+def _spread2(x: np.ndarray, s2: np.ndarray, mu: float) -> float:
+    """The smallest ``tau^2`` that gives the standardised residuals a robust scale of 1."""
+    def scale(t2):
+        return 1.4826 * float(np.median(np.abs(x - mu) / np.sqrt(s2 + t2)))
+
+    if scale(0.0) <= 1.0:
+        return 0.0
+    lo, hi = 0.0, 4.0 * (1.4826 * float(np.median(np.abs(x - mu)))) ** 2  # scale(hi) <= 1/2
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if scale(mid) > 1.0 else (lo, mid)
+        if hi - lo <= 1e-12 * hi:
+            break
+    return 0.5 * (lo + hi)
+
+
 def robust_mean(values, stderrs) -> tuple[float, float, float] | None:
     """``(mu, s_mu, tau)`` of the module docstring, or None with fewer than MIN_FLIGHTS values."""
     x = np.asarray(values, dtype=np.float64)
@@ -108,20 +141,17 @@ def robust_mean(values, stderrs) -> tuple[float, float, float] | None:
     x, s = x[keep], s[keep]
     if x.size < MIN_FLIGHTS:
         return None
-    med = float(np.median(x))
-    mad = 1.4826 * float(np.median(np.abs(x - med)))
-    tau2 = max(0.0, mad * mad - float(np.median(s * s)))
-    v = s * s + tau2
-    mu = med
-    w = 1.0 / v
-    for _ in range(200):
-        r = (x - mu) / np.sqrt(v)
-        w = (1.0 / v) * np.minimum(1.0, HUBER_K / np.maximum(np.abs(r), 1e-300))
-        new = float(np.sum(w * x) / np.sum(w))
-        if abs(new - mu) <= 1e-12 * math.sqrt(float(np.min(v))):
-            mu = new
-            break
+    s2 = s * s
+    mu, tau2 = float(np.median(x)), 0.0
+    for _ in range(100):
+        tau2 = _spread2(x, s2, mu)
+        new, w = _huber(x, s2 + tau2, mu)
+        done = abs(new - mu) <= 1e-12 * math.sqrt(float(np.min(s2 + tau2)))
         mu = new
+        if done:
+            break
+    v = s2 + tau2
+    _, w = _huber(x, v, mu)
     s_mu = float(math.sqrt(np.sum(w * w * v)) / np.sum(w))
     return mu, s_mu, math.sqrt(tau2)
 
