@@ -45,8 +45,9 @@ def runs(client, tmp_path_factory):
     rest = smoothid.batch(flights, config, out, client=client)
     touched = flights / "f2" / "flight.csv"
     os.utime(touched)  # now: newer than its outputs, written before
-    again = smoothid.batch(flights, config, out, client=client)
-    return dict(out=out, first=first, first_table=first_table, rest=rest, again=again)
+    seen = []
+    again = smoothid.batch(flights, config, out, client=client, progress=seen.append)
+    return dict(out=out, first=first, first_table=first_table, rest=rest, again=again, seen=seen)
 
 
 def test_an_interrupted_batch_keeps_what_finished(runs):
@@ -67,6 +68,14 @@ def test_a_newer_input_alone_is_run_again(runs):
     again = runs["again"]
     assert again.ran == ["f2/flight"] and again.kept == ["f1/flight"]
     pd.testing.assert_frame_equal(again.fleet, runs["rest"].fleet)  # same data, same rows
+
+
+def test_progress_counts_running_and_finished_flights(runs):
+    seen = runs["seen"]
+    assert seen[0].total == 1 and seen[0].kept == 1 and seen[0].done == 0
+    assert max(p.running for p in seen) == 1  # the worker said it started
+    assert (seen[-1].done, seen[-1].failed, seen[-1].running, seen[-1].last) == (1, 0, 0, "f2/flight")
+    assert seen[-1].workers == 2
 
 
 def test_workers_reuse_compiled_kernels(runs):

@@ -230,6 +230,12 @@ def batch(
                 fut = c.submit(run_flight, job, key=f"smoothid-flight-{uuid.uuid4().hex[:12]}", pure=False,
                                retries=0)
                 pending[fut.key] = (fut, f)
+            if not c.nthreads():  # a cluster still starting its workers, or one without any
+                try:
+                    c.wait_for_workers(1, timeout=CONNECT_TIMEOUT)
+                except (TimeoutError, OSError):
+                    raise InputError(f"{scheduler or 'the Dask cluster'}: no worker connected within "
+                                     f"{CONNECT_TIMEOUT:g} s") from None
             n_workers = len(c.nthreads())
             report(n_workers=n_workers)
             while pending:
