@@ -94,6 +94,16 @@ def test_header(page, result):
     assert f"{len(result.record.time)}, 20 Hz" in page
     assert "0.000 s to 60.000 s" in page
     assert f"<td class=\"l\">{e.iterations}</td>" in page
+    assert "Airframe" not in page  # a DataFrame says nothing about the flight
+
+
+def test_header_shows_what_the_log_says_about_the_flight(result):
+    rec = dataclasses.replace(result.record, meta={"airframe": "CubeOrange <0026>", "start_time": "2024-05-02T10:00:00Z"})
+    from smoothid.report.html import _header
+
+    page = _header(_variant(result, record=rec))  # the summary table alone: no figures to draw
+    assert "<th class=\"l\">Airframe</th><td class=\"l\">CubeOrange &lt;0026&gt;</td>" in page
+    assert "<th class=\"l\">Start time</th><td class=\"l\">2024-05-02T10:00:00Z</td>" in page
 
 
 def test_table1_rows_in_display_units(page, result):

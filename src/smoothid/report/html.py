@@ -160,6 +160,7 @@ def _header(result) -> str:
               else '<span class="bad">NOT converged</span>')
     rows = [
         ("Source", _e(rec.source)),
+        *((k.replace("_", " ").capitalize(), _e(v)) for k, v in getattr(rec, "meta", {}).items()),
         ("Method", _e(getattr(result, "method", "smoothing"))),
         ("Status", f"{status}: {_e(e.message)}"),
         ("Cost J", _e(format_number(e.cost, 8))),
