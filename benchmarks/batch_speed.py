@@ -52,6 +52,8 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--write", action="store_true")
     ap.add_argument("--keep", type=Path, default=None, help="work in this folder and keep it")
+    ap.add_argument("--vary-length", action="store_true",
+                    help="flight k lasts duration - k s: no two records have the same length")
     args = ap.parse_args(argv)
 
     from smoothid.aircraft.simulate import vsra_case
@@ -60,7 +62,7 @@ def main(argv=None):
     flights = work / "flights"
     names = [f"f{k}" for k in range(args.flights)]
     for k, n in enumerate(names):
-        vsra_case(seed=k, duration=args.duration).write(flights / n)
+        vsra_case(seed=k, duration=args.duration - (k if args.vary_length else 0)).write(flights / n)
     config = flights / names[0] / "config.toml"  # the same [noise] and radars for every seed
     env = dict(os.environ, XDG_CACHE_HOME=str(work / "cache"))
     env.pop("SMOOTHID_NO_CACHE", None)
@@ -96,10 +98,11 @@ def main(argv=None):
             f"{sep['load']:.1f} / {bat['load']:.1f} |"
         )
     n_workers = args.workers or len(os.sched_getaffinity(0))
+    lengths = (f"{args.duration - args.flights + 1:g} to {args.duration:g} s (each its own length)" if args.vary_length
+               else f"{args.duration:g} s ({int(args.duration * 20) + 1} samples each)")
     body = (
-        f"{args.flights} simulated VSRA flights of {args.duration:g} s (seeds 0-{args.flights - 1}, "
-        f"{int(args.duration * 20) + 1} samples each), the default method; batch on the embedded local cluster, "
-        f"{n_workers} worker processes.\n\n"
+        f"{args.flights} simulated VSRA flights of {lengths}, seeds 0-{args.flights - 1}, the default method; "
+        f"batch on the embedded local cluster, {n_workers} worker processes.\n\n"
         "| compilation cache | separate `smoothid check` runs | `smoothid batch` | batch / separate | compile, separate "
         "(sum) | compile, batch (sum) | load avg. (1 min) at start, separate / batch |\n"
         "|---|---|---|---|---|---|---|\n" + "\n".join(rows)
@@ -109,8 +112,9 @@ def main(argv=None):
         from _doc import write_block
 
         cmd = f".venv/bin/python benchmarks/batch_speed.py --flights {args.flights} --duration {args.duration:g}" + (
-            f" --workers {args.workers}" if args.workers else "") + " --write"
-        write_block("batch-speed", "A fleet batch against separate checks (issue 14)", cmd, body)
+            f" --workers {args.workers}" if args.workers else "") + (" --vary-length" if args.vary_length else "") + " --write"
+        block = "batch-speed-lengths" if args.vary_length else "batch-speed"
+        write_block(block, "A fleet batch against separate checks (issue 14)", cmd, body)
     if args.keep is None:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -15,7 +15,7 @@ import smoothid
 
 SRC = Path(smoothid.__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-BIASES = ("p.bias", "q.bias", "r.bias", "ax.bias", "ay.bias", "az.bias", "phi.bias", "psi.bias")
+BIASES = ("p.bias", "q.bias", "r.bias", "ax.bias", "ay.bias", "az.bias")
 CORRUPT = b"ULog\x01\x12\x35\x01" + bytes(range(256)) * 4  # a ULog signature, then no valid message
 
 
@@ -38,8 +38,9 @@ def write_fleet_inputs(folder: Path, seeds=(1, 2), duration: float = 30.0, corru
     for s in seeds:  # keep only the flights in the search; the configuration lives beside them
         (flights / f"f{s}" / "truth.json").unlink()
     config = folder / "config.toml"
-    # The simulation's noise levels and radar sites; its biases without phi.scale, which 30 s of
-    # the manoeuvre hardly excite (seed 2 then needs 100 iterations): a short, well-posed check.
+    # The simulation's noise levels and radar sites; the gyro and accelerometer biases only: 30 s
+    # of the manoeuvre hardly excite phi.scale (seed 2 then needs 100 iterations), and a short,
+    # well-posed check (2 iterations) keeps the tests fast.
     text = (flights / f"f{seeds[0]}" / "config.toml").read_text().splitlines()
     text[1] = "parameters = " + json.dumps(list(BIASES))
     config.write_text("\n".join(text) + "\n")
