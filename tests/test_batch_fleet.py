@@ -38,6 +38,11 @@ def test_folders_are_searched_for_every_format_and_names_are_relative_paths(tmp_
                      "notes": "notes.txt"}  # .txt is a CSV ending of the registry
 
 
+def test_inputs_inside_the_output_folder_are_searched(tmp_path):
+    _touch(tmp_path / "fleet" / "raw" / "day1" / "f1.ulg")
+    assert [f.name for f in find_flights([tmp_path / "fleet" / "raw"], tmp_path / "fleet")] == ["day1/f1"]
+
+
 def test_clashing_names_keep_their_ending_then_their_folder(tmp_path):
     for rel in ("r1/a/f.csv", "r1/a/f.ulg", "r2/a/f.csv", "r1/fleet.csv", "r1/fleet.ulg"):
         _touch(tmp_path / rel)

@@ -58,11 +58,12 @@ def _is_within(path: Path, folder: Path) -> bool:
     return True
 
 
-def _search(folder: Path, endings: tuple[str, ...], exclude: Path) -> list[Path]:
+def _search(folder: Path, endings: tuple[str, ...], exclude: Path | None) -> list[Path]:
     found = []
     for dirpath, dirnames, filenames in os.walk(folder):
         here = Path(dirpath)
-        dirnames[:] = sorted(d for d in dirnames if not d.startswith(".") and not _is_within(here / d, exclude))
+        dirnames[:] = sorted(d for d in dirnames if not d.startswith(".")
+                             and not (exclude is not None and _is_within(here / d, exclude)))
         for f in sorted(filenames):
             if not f.startswith(".") and f.lower().endswith(endings):
                 found.append(here / f)
@@ -92,7 +93,8 @@ def find_flights(inputs, out) -> list[Flight]:
             raise InputError(f"{given}: file or folder not found")
         if p.is_dir():
             root = p.resolve()
-            files = _search(root, endings, out)
+            # the output folder is skipped when it lies inside the inputs (not when they lie inside it)
+            files = _search(root, endings, out if out != root and _is_within(out, root) else None)
             if not files:
                 raise InputError(f"{given}: no flight records in this folder (expected files ending in "
                                  f"{', '.join(endings)})")
