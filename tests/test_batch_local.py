@@ -78,13 +78,17 @@ def test_progress_counts_running_and_finished_flights(runs):
     assert seen[-1].workers == 2
 
 
-def test_workers_reuse_compiled_kernels(runs):
+def test_workers_reuse_compiled_kernels(runs, client):
+    from smoothid.batch.worker import history
+
     reported = pd.concat([runs["first"].runs, runs["rest"].runs, runs["again"].runs], ignore_index=True)
     assert (reported["status"] == "ok").all()
-    by_pid = reported.groupby("pid", sort=False)
-    assert max(len(g) for _, g in by_pid) >= 2, reported  # some worker ran two flights of one shape
-    for _, g in by_pid:
-        later = g.iloc[1:]
-        # Same channels, same length, same worker: nothing lowered or compiled again.
-        assert (later["lowerings"] == 0).all() and (later["compilations"] == 0).all(), g
-    assert reported["lowerings"].max() > 0  # the counters count (a worker's first flight compiles)
+    # Every flight each worker ran, including one whose result the interrupted batch dropped:
+    # at least three flights on two workers, so some worker ran two records of one shape.
+    per_worker = client.run(history)
+    assert max(len(h) for h in per_worker.values()) >= 2, per_worker
+    for h in per_worker.values():
+        # Same channels, same length, same worker: nothing lowered or compiled after the first.
+        assert all(r["lowerings"] == 0 and r["compilations"] == 0 for r in h[1:]), per_worker
+        assert not h or h[0]["lowerings"] > 0  # the counters count: a worker's first flight compiles
+    assert set(reported["worker"]) <= set(per_worker)

@@ -24,12 +24,13 @@ import threading
 import time
 from dataclasses import dataclass
 
-__all__ = ["FlightJob", "run_flight", "one_line"]
+__all__ = ["FlightJob", "history", "run_flight", "one_line"]
 
 _LOWER = "/jax/core/compile/jaxpr_to_mlir_module_duration"
 _COMPILE = "/jax/core/compile/backend_compile_duration"  # also around a persistent-cache hit
 _HIT = "/jax/compilation_cache/cache_hits"
 _counts = {_LOWER: 0, _COMPILE: 0, _HIT: 0}
+_history: list[dict] = []  # per flight run in this process: name, lowerings, compilations
 _setup_lock = threading.Lock()
 _setup_done = False
 
@@ -93,6 +94,12 @@ def _announce(job: FlightJob) -> str:
     return str(worker.address)
 
 
+def history() -> list[dict]:
+    """The flights this worker process has run, in order, with what each lowered and compiled
+    (``client.run(history)`` asks every worker, including for tasks whose result was dropped)."""
+    return list(_history)
+
+
 def run_flight(job: FlightJob) -> dict:
     """Check one flight and write its outputs (or ``error.json``); a small summary dict back."""
     start = time.perf_counter()
@@ -116,6 +123,10 @@ def run_flight(job: FlightJob) -> dict:
         except OSError as werr:
             error += f" (and error.json could not be written: {' '.join(str(werr).split())})"
         parameters, status, compile_s = None, "error", float("nan")
+    counts = {"lowerings": _counts[_LOWER] - before[_LOWER],
+              "cache_hits": _counts[_HIT] - before[_HIT],
+              "compilations": (_counts[_COMPILE] - before[_COMPILE]) - (_counts[_HIT] - before[_HIT])}
+    _history.append({"flight": job.name, "status": status, **counts})
     return {
         "flight": job.name,
         "status": status,
@@ -125,7 +136,5 @@ def run_flight(job: FlightJob) -> dict:
         "pid": os.getpid(),
         "wall_s": time.perf_counter() - start,
         "compile_s": compile_s,
-        "lowerings": _counts[_LOWER] - before[_LOWER],
-        "compilations": (_counts[_COMPILE] - before[_COMPILE]) - (_counts[_HIT] - before[_HIT]),
-        "cache_hits": _counts[_HIT] - before[_HIT],
+        **counts,
     }
