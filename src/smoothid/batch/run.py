@@ -278,8 +278,8 @@ def batch(
                 except Exception:
                     pass
 
-    for f in flights:
-        if f.name in rows and all((f.out_dir(out) / n).exists() for n in OUTPUTS):
+    for f in flights:  # link a report only where it belongs to the row (not a failed rerun's old one)
+        if f.name in rows and rows[f.name][0]["status"] != "error" and (f.out_dir(out) / OUTPUTS[2]).exists():
             reports.add(f.name)
     ordered = [r for f in flights if f.name in rows for r in rows[f.name]]
     table = fleet_table(ordered)
