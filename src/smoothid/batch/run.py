@@ -31,6 +31,17 @@ __all__ = ["BatchProgress", "BatchResult", "batch", "default_workers"]
 #: Seconds to wait for a scheduler to answer, and for ``workers`` to connect to it.
 CONNECT_TIMEOUT = 20.0
 _POLL = 0.2
+#: Dask settings of the embedded cluster's workers. A worker's event loop wakes every 20 ms
+#: (tick), samples the running task's stack every 10 ms (profiler) and polls the system every
+#: 0.5 s; tracing and lowering a check's kernels are pure Python and lose the GIL each time:
+#: compiling the 30 s VSRA check took 25-40 % longer in a default worker than in a lone
+#: process, and as long with these (docs/decisions.md). The memory monitor stays at 1 s.
+QUIET_WORKERS = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "10s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
 
 
 @dataclass(frozen=True)
@@ -127,9 +138,12 @@ def _connect(client, scheduler, workers):
                 raise InputError(f"--scheduler {scheduler}: fewer than {workers} workers connected within "
                                  f"{CONNECT_TIMEOUT:g} s ({type(exc).__name__})") from None
         return c, [c]
+    import dask
+
     n = int(workers) if workers else default_workers()
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
+    with dask.config.set(QUIET_WORKERS):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=logging.ERROR)
     c = Client(cluster, set_as_default=False)
     return c, [c, cluster]
 
