@@ -23,6 +23,8 @@ from smoothid.errors import InputError
 
 from .discover import Flight, find_flights
 from .fleet import DEPARTURE, fleet_table, flight_rows, write_fleet
+from smoothid.engine.cache import compilation_cache_dir
+
 from .store import OUTPUTS, stored_state
 from .worker import FlightJob, run_flight
 
@@ -226,10 +228,12 @@ def batch(
         topic = f"smoothid-batch-{uuid.uuid4().hex[:12]}"
         started: list[str] = []
 
+        compiled: list[str] = []
+
         def on_event(event):
             msg = event[1] if isinstance(event, tuple) and len(event) == 2 else event
             if isinstance(msg, dict) and "flight" in msg:
-                started.append(msg["flight"])
+                (compiled if msg.get("state") == "compiled" else started).append(msg["flight"])
 
         pending: dict = {}
         done_names: set[str] = set()
@@ -238,12 +242,21 @@ def batch(
                 c.subscribe_topic(topic, on_event)
             except Exception:  # older distributed: no running count, the rest works
                 topic = None
-            for f in todo:
-                job = FlightJob(name=f.name, source=str(f.path), out_dir=str(f.out_dir(out)), config=cfg,
-                                topic=topic, compilation_cache=compilation_cache)
-                fut = c.submit(run_flight, job, key=f"smoothid-flight-{uuid.uuid4().hex[:12]}", pure=False,
-                               retries=0)
-                pending[fut.key] = (fut, f)
+
+            def submit(flights_):
+                for f in flights_:
+                    job = FlightJob(name=f.name, source=str(f.path), out_dir=str(f.out_dir(out)), config=cfg,
+                                    topic=topic, compilation_cache=compilation_cache)
+                    fut = c.submit(run_flight, job, key=f"smoothid-flight-{uuid.uuid4().hex[:12]}", pure=False,
+                                   retries=0)
+                    pending[fut.key] = (fut, f)
+
+            # Pilot: on the embedded cluster, whose workers share one persistent compilation
+            # cache, the first flight compiles alone, the others follow once it has (its first
+            # iteration) or has ended, and load its kernels instead of compiling them at once.
+            pilot = bool(owned) and topic is not None and compilation_cache and compilation_cache_dir() is not None
+            waiting = list(todo[1:]) if pilot else []
+            submit(todo[:1] if pilot else todo)
             if not c.nthreads():  # a cluster still starting its workers, or one without any
                 try:
                     c.wait_for_workers(1, timeout=CONNECT_TIMEOUT)
@@ -252,7 +265,10 @@ def batch(
                                      f"{CONNECT_TIMEOUT:g} s") from None
             n_workers = len(c.nthreads())
             report(n_workers=n_workers)
-            while pending:
+            while pending or waiting:
+                if waiting and (compiled or done_names or not pending):
+                    submit(waiting)
+                    waiting = []
                 finished = [k for k, (fut, _) in pending.items() if fut.done()]
                 if not finished:
                     now = set(started) - done_names

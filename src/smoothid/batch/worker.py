@@ -78,20 +78,30 @@ def _setup(cache: bool) -> None:
         _setup_done = True
 
 
-def _announce(job: FlightJob) -> str:
-    """Tell the client the flight is running (for the progress bar); the worker's address."""
+def _worker():
     try:
         from distributed import get_worker
 
-        worker = get_worker()
+        return get_worker()
     except (ImportError, ValueError):  # run outside a Dask worker (tests, a debugger)
-        return f"pid {os.getpid()}"
-    if job.topic:
+        return None
+
+
+def _tell(job: FlightJob, state: str) -> None:
+    """Tell the client how the flight stands (``running``, ``compiled``) on the batch's topic."""
+    worker = _worker()
+    if worker is not None and job.topic:
         try:
-            worker.log_event(job.topic, {"flight": job.name, "state": "running"})
+            worker.log_event(job.topic, {"flight": job.name, "state": state})
         except Exception:  # progress is a nicety; never fail a flight for it
             pass
-    return str(worker.address)
+
+
+def _announce(job: FlightJob) -> str:
+    """Tell the client the flight is running (for the progress bar); the worker's address."""
+    worker = _worker()
+    _tell(job, "running")
+    return str(worker.address) if worker is not None else f"pid {os.getpid()}"
 
 
 def history() -> list[dict]:
@@ -111,7 +121,14 @@ def run_flight(job: FlightJob) -> dict:
     try:
         from smoothid.check import check
 
-        result = check(job.source, job.config)
+        told = []
+
+        def compiled(*_args):  # the first iteration: the smoother's kernels are compiled
+            if not told:
+                told.append(True)
+                _tell(job, "compiled")
+
+        result = check(job.source, job.config, progress=compiled)
         write_flight(result, job.out_dir)
         parameters = result.to_json()
         status, error = ("ok" if parameters["converged"] else "not-converged"), None
