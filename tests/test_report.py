@@ -56,6 +56,7 @@ def _variant(result, *, outputs=None, record=None, engine=None, warnings=None):
         eng = changes.get("engine", result.engine)
         changes["engine"] = dataclasses.replace(eng, outputs=eng.outputs[:, idx], residuals=eng.residuals[:, idx])
         changes["residual_stats"] = result.residual_stats[result.residual_stats.channel.isin(outputs)]
+        changes["consistency"] = result.consistency[result.consistency.channel.isin(outputs)]
         drop = [f"integrated.{c}" for c in result.problem.outputs if c not in outputs]
         changes["initial_check"] = result.initial_check.drop(columns=drop)
         rec = problem.record

@@ -100,6 +100,21 @@ def _print_parameters(result, truth: dict | None = None):
     console.print(table)
 
 
+def _print_verdict(result):
+    if result.consistency is None or not len(result.consistency):
+        return
+    table = Table(title="Consistency verdict (residual against the channel's noise floor)")
+    for col, just in (("channel", "left"), ("RMS", "right"), ("noise floor", "right"), ("ratio", "right"),
+                      ("whiteness p", "right"), ("verdict", "left")):
+        table.add_column(col, justify=just)
+    for r in result.consistency.itertuples():
+        verdict = "consistent" if r.consistent else f"INCONSISTENT{': ' + r.cause if isinstance(r.cause, str) else ''}"
+        table.add_row(r.channel, f"{r.display_rms:.3g} {r.display_unit}", f"{r.display_noise_floor:.3g}",
+                      f"{r.ratio:.2f}", f"{r.whiteness_p:.2g}", verdict,
+                      style=None if r.consistent else "bold red")
+    console.print(table)
+
+
 @app.command("check")
 def check_command(
     flight: str = typer.Argument(..., help="Flight record: CSV, Parquet, MAT, ULog (.ulg), DataFlash (.bin, .px4log)."),
@@ -128,6 +143,7 @@ def check_command(
         _fail(str(exc))
     if not quiet:
         _print_parameters(result)
+        _print_verdict(result)
         for w in result.warnings:
             err_console.print(f"warning: {w}", markup=False)
         console.print(f"outputs in {out} ({elapsed:.1f} s)", markup=False)
@@ -172,6 +188,7 @@ def demo_command(
         _fail(str(exc))
     truth = json.loads(Path(files["truth.json"]).read_text())["parameters"]
     _print_parameters(result, truth)
+    _print_verdict(result)
     for w in result.warnings:
         err_console.print(f"warning: {w}", markup=False)
     console.print(f"report: {paths['report']} ({elapsed:.1f} s)", markup=False)

@@ -28,6 +28,7 @@ from .problem import CheckProblem, build_problem
 from .result import CheckResult
 from .run import identify_check
 from .tables import initial_check_table, parameter_table, residual_table, smoothed_table
+from .verdict import channel_verdicts, verdict_table
 
 __all__ = ["CheckOptions", "CheckProblem", "CheckResult", "NoiseLevel", "check", "build_problem",
            "estimate_noise_sigma"]
@@ -46,10 +47,14 @@ class CheckOptions:
     relax_noise: bool = True
 
 
-def _warnings(problem: CheckProblem, res, residual_stats: pd.DataFrame) -> list[str]:
+def _warnings(problem: CheckProblem, res, residual_stats: pd.DataFrame, consistency: pd.DataFrame) -> list[str]:
     warnings = list(res.warnings)
     if not res.converged:
         warnings.insert(0, f"the identification did not converge: {res.message}")
+    for row in consistency.itertuples():
+        if not row.consistent:
+            cause = f"; likely cause: {row.cause}" if isinstance(row.cause, str) else ""
+            warnings.append(f"{row.channel} is inconsistent with the kinematics: {row.detail}{cause}")
     for row in residual_stats.itertuples():
         if row.noise_source == "config" and not (0.5 < row.ratio < 2.0):
             warnings.append(
@@ -99,6 +104,7 @@ def check(
     opts = options.identify
     problem, res, relaxations = identify_check(problem, method, opts, options.relax_noise, progress)
     residual_stats = residual_table(problem, res)
+    consistency = verdict_table(channel_verdicts(problem.record.channels, problem.outputs, res.residuals))
     return CheckResult(
         problem=problem,
         engine=res,
@@ -107,7 +113,8 @@ def check(
         residual_stats=residual_stats,
         correlation=pd.DataFrame(res.correlation, index=list(res.names), columns=list(res.names)),
         initial_check=initial_check_table(problem, opts.discretization),
-        warnings=_warnings(problem, res, residual_stats),
+        consistency=consistency,
+        warnings=_warnings(problem, res, residual_stats, consistency),
         method=method,
         relaxations=relaxations,
     )

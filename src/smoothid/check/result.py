@@ -10,6 +10,7 @@ from smoothid.engine.result import IdentificationResult
 from smoothid.io import FlightRecord
 
 from .problem import CheckProblem
+from .verdict import verdict_json
 
 __all__ = ["CheckResult"]
 
@@ -30,6 +31,8 @@ class CheckResult:
         correlation: correlation matrix of the estimates.
         initial_check: the record integrated with nominal parameters (Figs. 2 and 3):
             ``time``, states, and ``integrated.<ch>`` for every output channel.
+        consistency: the verdict per output channel (:mod:`smoothid.check.verdict`): residual
+            RMS, noise floor, their ratio, whiteness, consistent or not and the likely cause.
         warnings: everything a user must know before trusting the numbers.
         method: the identification method's name.
         relaxations: noise-relaxation passes (0 or 1).
@@ -42,6 +45,7 @@ class CheckResult:
     residual_stats: pd.DataFrame
     correlation: pd.DataFrame
     initial_check: pd.DataFrame
+    consistency: pd.DataFrame | None = None
     warnings: list[str] = field(default_factory=list)
     method: str = "smoothing"
     relaxations: int = 0
@@ -91,6 +95,8 @@ class CheckResult:
             },
             "noise": {k: {"sigma": v.sigma, "source": v.source} for k, v in self.problem.levels.items()},
             "samples": {k: dict(v) for k, v in self.record.counts.items()},
+            "consistency": verdict_json(self.consistency) if self.consistency is not None else {},
+            "consistent": bool(self.consistency["consistent"].all()) if self.consistency is not None else None,
             "warnings": list(self.warnings),
             "timing": {"compile_s": float(e.compile_time), "run_s": float(e.run_time)},
             "source": str(self.record.source),

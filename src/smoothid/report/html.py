@@ -189,6 +189,25 @@ def _warnings(result) -> str:
     return f'<div class="warn"><strong>Warnings ({len(items)})</strong>\n<ul>\n{lis}\n</ul></div>'
 
 
+def _verdict(result) -> str:
+    """The consistency verdict per output channel (:mod:`smoothid.check.verdict`)."""
+    v = getattr(result, "consistency", None)
+    if v is None or not len(v):
+        return "<p>No verdict.</p>"
+    rows = []
+    for r in v.itertuples():
+        word = ('<span class="good">consistent</span>' if r.consistent
+                else '<span class="bad">inconsistent</span>' + (f": {_e(r.cause)}" if isinstance(r.cause, str) else ""))
+        rows.append([_e(channel_description(r.channel)), _e(r.display_unit), _e(format_number(r.display_rms)),
+                     _e(format_number(r.display_noise_floor)), _e(_fixed(r.ratio, 2)), _e(format_number(r.whiteness_p, 2)),
+                     word, _e(r.detail)])
+    return (_table(["Channel", "Unit", "Residual RMS", "Noise floor", "Ratio", "Whiteness p", "Verdict", "Why"],
+                   rows, left=2, raw=True)
+            + '<p class="note">Noise floor: the channel\'s white-noise level from its high-frequency content alone '
+            "(third differences), independent of the model. A channel is consistent when its residual RMS is at most "
+            "1.5 times the floor and its residual passes a Ljung-Box whiteness test (20 lags, false-alarm rate 0.1 %).</p>")
+
+
 def _parameters(result) -> str:
     """Sec. 3: the identified errors laid out like Table 1, in display units."""
     p = result.parameters
@@ -339,6 +358,7 @@ def render_report(result, *, title: str | None = None, dpi: int = F.DPI) -> str:
     sections = [
         ("summary", "Summary", _header(r)),
         ("warnings", "Warnings", _warnings(r)),
+        ("verdict", "Consistency verdict", _verdict(r)),
         ("parameters", "Identified measurement errors (Table 1)", _parameters(r)),
         ("initial", "Initial consistency check (Figs. 2 and 3)", _initial_check(r, dpi)),
         ("after", "Consistency check after identification (Figs. 4 to 6)", _after(r, dpi)),
