@@ -40,6 +40,8 @@ __all__ = [
     "TABLE1_ERRORS",
     "DEFAULT_NOISE",
     "WindAxisManoeuvre",
+    "WindyManoeuvre",
+    "constant_wind",
     "SimulatedFlight",
     "simulate_flight",
     "vsra_case",
@@ -230,6 +232,44 @@ def north_crossing_manoeuvre(initial_position=(-9000.0, -3000.0, 1500.0)) -> Win
     )
 
 
+@dataclass(frozen=True, eq=False)
+class WindyManoeuvre:
+    """A manoeuvre flown in a moving air mass: the base manoeuvre's air-relative motion
+    (attitude, airspeed, alpha, beta, flight path over the air) plus the wind.
+
+    ``wind(t) -> (3,)`` is the air mass's velocity over the earth, north, east, down (m/s),
+    JAX-traceable and smooth; the earth velocity is the air-relative velocity plus the wind, so
+    the accelerometers feel its changes and the position integrates it.
+    """
+
+    base: object
+    wind: Callable
+
+    @property
+    def initial_position(self):
+        return self.base.initial_position
+
+    @property
+    def description(self):
+        return getattr(self.base, "description", "")
+
+    def wind_neu(self, t):
+        w = jnp.asarray(self.wind(t), dtype=float)
+        return jnp.stack([w[0], w[1], -w[2]])
+
+    def attitude(self, t):
+        return self.base.attitude(t)
+
+    def earth_velocity(self, t):
+        return self.base.earth_velocity(t) + self.wind_neu(t)
+
+
+def constant_wind(north: float, east: float, down: float = 0.0) -> Callable:
+    """A steady wind (m/s): the air mass moves toward north, east and down at these speeds."""
+    w = (float(north), float(east), float(down))
+    return lambda t: jnp.asarray(w) + 0.0 * t
+
+
 # Exact kinematics ----------------------------------------------------------------------
 def _kinematics_fn(manoeuvre):
     """jit'd t (K,) -> attitude, earth velocity, body rates (Eq. 21), specific force (Eq. 22)."""
@@ -245,13 +285,14 @@ def _kinematics_fn(manoeuvre):
 
 
 def _positions(manoeuvre, time: np.ndarray, fine_hz: float = _FINE_HZ) -> np.ndarray:
-    """Position (N, 3) at the sample times: Gauss-Legendre quadrature of the velocity."""
+    """Position (N, 3) at the sample times: Gauss-Legendre quadrature of the velocity from
+    ``initial_position`` at ``time[0]`` (the times need not increase)."""
     n = time.size
     pos0 = np.asarray(manoeuvre.initial_position, dtype=float)
     if n == 1:
         return pos0[None, :]
     dt = np.diff(time)
-    sub = max(1, int(math.ceil(dt.max() * fine_hz - 1e-9)))
+    sub = max(1, int(math.ceil(np.abs(dt).max() * fine_hz - 1e-9)))
     frac = (np.arange(sub)[:, None] + 0.5 * (1.0 + _GAUSS3_NODES[None, :])) / sub  # (sub, 3)
     nodes = time[:-1, None, None] + dt[:, None, None] * frac[None]
     weights = np.broadcast_to((dt[:, None] / sub)[:, :, None] * 0.5 * _GAUSS3_WEIGHTS, (n - 1, 1, 3))
@@ -269,7 +310,8 @@ class SimulatedFlight:
         time: sample times (N,), s.
         data: DataFrame, column "time" then the measured channels (SI, canonical names);
             missing radar samples are NaN.
-        truth_states: DataFrame, "time" then the 9 ``STATE_NAMES`` (psi continuous, unwrapped).
+        truth_states: DataFrame, "time" then the 9 ``STATE_NAMES`` (psi continuous, unwrapped)
+            and, in a wind, ``wind.north``, ``wind.east``, ``wind.down`` (m/s).
         truth_outputs: DataFrame like ``data`` with the error- and noise-free channel values.
         errors: Eq. (12) errors applied, name -> value (only non-nominal ones).
         noise: channel -> 1-sigma white noise per sample.
@@ -286,6 +328,15 @@ class SimulatedFlight:
     description: str
     manoeuvre: object = field(repr=False)
     seed: int = 0
+    delays: dict = field(default_factory=dict)
+
+    @property
+    def wind(self) -> np.ndarray | None:
+        """The true wind (N, 3) north, east, down (m/s), or None in calm air."""
+        cols = ["wind.north", "wind.east", "wind.down"]
+        if not all(c in self.truth_states for c in cols):
+            return None
+        return self.truth_states[cols].to_numpy()
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -316,6 +367,8 @@ class SimulatedFlight:
             "radars": {k: list(v) for k, v in self.radars.items()},
             "description": self.description,
             "initial_state": {s: float(x0[s]) for s in STATE_NAMES},
+            **({"wind": {"mean": [float(v) for v in self.wind.mean(axis=0)]}} if self.wind is not None else {}),
+            **({"delays": dict(self.delays)} if self.delays else {}),
         }
 
     def write(self, out_dir) -> dict[str, Path]:
@@ -374,6 +427,21 @@ def _check_errors(errors: Mapping[str, float], channels: Sequence[str]) -> dict:
     return out
 
 
+def _true_signals(manoeuvre, model, times: np.ndarray):
+    """States (K, n), true inputs (K, 6) and true outputs (K, m) at any times (K,)."""
+    att, vel, pqr, sf = (np.asarray(a) for a in _kinematics_fn(manoeuvre)(jnp.asarray(times)))
+    grid = np.concatenate([[0.0], times])
+    pos = _positions(manoeuvre, grid)[1:]
+    parts = [att, pos, vel]
+    if isinstance(manoeuvre, WindyManoeuvre):
+        parts.append(np.asarray(jax.vmap(manoeuvre.wind)(jnp.asarray(times))))
+    states = np.concatenate(parts, axis=1)
+    inputs = np.concatenate([pqr, sf], axis=1)
+    theta0 = jnp.asarray(model.parameter_defaults)
+    h = jax.jit(jax.vmap(lambda x, u, t: model.measurement(x, u, theta0, t)))
+    return states, inputs, np.array(h(jnp.asarray(states), jnp.asarray(inputs), jnp.asarray(times)))
+
+
 def simulate_flight(
     manoeuvre,
     *,
@@ -386,12 +454,15 @@ def simulate_flight(
     seed: int = 0,
     extra_outputs: Sequence[str] = (),
     description: str | None = None,
+    wind: Callable | Sequence[float] | None = None,
+    delays: Mapping[str, float] | None = None,
+    rates: Mapping[str, float] | None = None,
 ) -> SimulatedFlight:
     """Sample a manoeuvre and make sensor data of Eq. (12).
 
     Args:
         manoeuvre: a :class:`WindAxisManoeuvre` or any object with ``attitude(t)``,
-            ``earth_velocity(t)`` and ``initial_position``.
+            ``earth_velocity(t)`` and ``initial_position``; its motion is over the air mass.
         radars: site -> (north, east, up), m; None gives ``DEFAULT_RADARS``.
         rate_hz, duration: samples at t = 0, 1/rate_hz, ..., duration (N = duration*rate + 1).
         errors: Eq. (12) errors ``"<channel>.scale"``/``"<channel>.bias"``, SI; None gives
@@ -401,6 +472,12 @@ def simulate_flight(
         missing_fraction: fraction of samples of each radar (all three channels) set to NaN.
         seed: numpy random seed for noise and missing samples.
         extra_outputs: further kinematic model outputs to record (e.g. "V", "alpha", "h_baro").
+        wind: the air mass's velocity over the earth, north, east, down (m/s): three numbers
+            (steady) or a JAX-traceable ``wind(t) -> (3,)``; None for calm air.
+        delays: output channel -> delay (s): the channel reports the true value of ``delay``
+            seconds earlier (a late sensor).
+        rates: output channel -> sample rate (Hz, dividing ``rate_hz``): the channel has a
+            sample every ``rate_hz / rate`` grid samples from t = 0, NaN between.
 
     Channels: p q r ax ay az phi theta psi, then per radar S_range S_bearing S_elevation,
     then ``extra_outputs``.
@@ -411,18 +488,24 @@ def simulate_flight(
     n = int(round(duration * rate_hz)) + 1
     time = np.arange(n) / float(rate_hz)
     outputs = ("phi", "theta", "psi") + channel_names_for_radars(radars) + tuple(extra_outputs)
-    model = kinematic_model(outputs, radars)
+    if wind is not None:
+        manoeuvre = WindyManoeuvre(manoeuvre, wind if callable(wind) else constant_wind(*wind))
+        model = kinematic_model(outputs, radars, wind="random-walk", wind_axes=("north", "east", "down"))
+    else:
+        model = kinematic_model(outputs, radars)
     channels = INPUT_CHANNELS + outputs
     errors = _check_errors(TABLE1_ERRORS if errors is None else errors, channels)
     noise = _expand_noise(DEFAULT_NOISE if noise is None else noise, channels, radars)
+    delays = {c: float(v) for c, v in (delays or {}).items()}
+    for c in set(delays) | set(rates or {}):
+        if c not in outputs:
+            raise ValueError(f"delay or rate given for {c!r}, which is not an output {outputs}")
 
-    att, vel, pqr, sf = (np.asarray(a) for a in _kinematics_fn(manoeuvre)(jnp.asarray(time)))
-    pos = _positions(manoeuvre, time)
-    states = np.concatenate([att, pos, vel], axis=1)
-    inputs = np.concatenate([pqr, sf], axis=1)
-    theta0 = jnp.asarray(model.parameter_defaults)
-    h = jax.jit(jax.vmap(lambda x, u, t: model.measurement(x, u, theta0, t)))
-    true = np.concatenate([inputs, np.asarray(h(jnp.asarray(states), jnp.asarray(inputs), jnp.asarray(time)))], axis=1)
+    states, inputs, y = _true_signals(manoeuvre, model, time)
+    for tau in sorted(set(delays.values())):
+        cols = [outputs.index(c) for c, v in delays.items() if v == tau]
+        y[:, cols] = _true_signals(manoeuvre, model, time - tau)[2][:, cols]
+    true = np.concatenate([inputs, y], axis=1)
 
     rng = np.random.default_rng(seed)
     scale = np.array([errors.get(f"{c}.scale", 1.0) for c in channels])
@@ -438,6 +521,13 @@ def simulate_flight(
             rows = rng.choice(n, size=k_missing, replace=False)
             cols = [channels.index(c) for c in channel_names_for_radars([site])]
             meas[np.ix_(rows, cols)] = np.nan
+    for c, hz in (rates or {}).items():
+        step = int(round(rate_hz / float(hz)))
+        if step < 1 or abs(step * float(hz) - rate_hz) > 1e-9 * rate_hz:
+            raise ValueError(f"rate of {c!r}: {hz} Hz does not divide the grid rate {rate_hz} Hz")
+        keep = np.zeros(n, dtype=bool)
+        keep[::step] = True
+        meas[~keep, channels.index(c)] = np.nan
 
     def frame(values, names):
         return pd.DataFrame(np.column_stack([time, values]), columns=("time",) + tuple(names))
@@ -445,7 +535,7 @@ def simulate_flight(
     return SimulatedFlight(
         time=time,
         data=frame(meas, channels),
-        truth_states=frame(states, STATE_NAMES),
+        truth_states=frame(states, model.states),
         truth_outputs=frame(true, channels),
         errors=errors,
         noise=noise,
@@ -453,6 +543,7 @@ def simulate_flight(
         description=description if description is not None else getattr(manoeuvre, "description", ""),
         manoeuvre=manoeuvre,
         seed=seed,
+        delays=delays,
     )
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import sys
 import types
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import pandas as pd
@@ -21,14 +21,21 @@ from smoothid.engine.discretize import Discretization
 from smoothid.engine.identify import IdentifyOptions
 from smoothid.errors import InputError
 from smoothid.io import Config, load_config, read_record
+from smoothid.io.config import DelaysSection, EstimateSection
 from smoothid.methods import METHODS
 
 from .noise import NoiseLevel, estimate_noise_sigma
-from .problem import CheckProblem, build_problem
+from .problem import PRESET_DELAY_GROUPS, CheckProblem, build_problem
 from .result import CheckResult
 from .run import identify_check
 from .tables import initial_check_table, parameter_table, residual_table, smoothed_table
-from .verdict import channel_verdicts, verdict_table
+from .verdict import channel_verdicts, diagnose, verdict_table, with_delay_lags
+
+#: A delay found by the refit of :func:`_delays_explain` must exceed this many standard errors.
+DELAY_SIGNIFICANCE = 3.0
+#: The refit is a diagnostic: a few iterations and delay re-centring passes at most.
+WHAT_IF_ITERATIONS = 15
+WHAT_IF_DELAY_PASSES = 3
 
 __all__ = ["CheckOptions", "CheckProblem", "CheckResult", "NoiseLevel", "check", "build_problem",
            "estimate_noise_sigma"]
@@ -53,8 +60,7 @@ def _warnings(problem: CheckProblem, res, residual_stats: pd.DataFrame, consiste
         warnings.insert(0, f"the identification did not converge: {res.message}")
     for row in consistency.itertuples():
         if not row.consistent:
-            cause = f"; likely cause: {row.cause}" if isinstance(row.cause, str) else ""
-            warnings.append(f"{row.channel} is inconsistent with the kinematics: {row.detail}{cause}")
+            warnings.append(f"{row.channel} is inconsistent with the kinematics: {row.detail}")
     for row in residual_stats.itertuples():
         if row.noise_source == "config" and not (0.5 < row.ratio < 2.0):
             warnings.append(
@@ -62,6 +68,48 @@ def _warnings(problem: CheckProblem, res, residual_stats: pd.DataFrame, consiste
                 "the [noise] entry or the model may be wrong, and standard errors scale with it"
             )
     return warnings
+
+
+def _delays_explain(record, config: Config, problem: CheckProblem, verdicts, method, options):
+    """Refit once with a delay freed for the group of every inconsistent channel (its
+    ``[delays]`` group, else the preset groups gnss, airdata, attitude, baro, else the channel
+    alone). A channel is put down to a delay when, in that fit, its group's delay is
+    significant (beyond ``DELAY_SIGNIFICANCE`` standard errors) and the channel becomes
+    consistent; a channel the residual screen already blamed on a delay gets the fitted lag.
+    Only the groups of channels the screen blamed on a delay or could not explain are refitted,
+    once, without the noise relaxation (a diagnostic, not the result).
+    The screen of :func:`~smoothid.check.verdict.diagnose` alone underestimates a lag: the
+    smoother has absorbed part of it."""
+    suspects = [v.channel for v in verdicts if v.cause in ("delay", "unexplained")]
+    if not suspects:
+        return verdicts
+    defined = {**PRESET_DELAY_GROUPS, **config.delays.groups}
+    group_of = {c: problem.spec.delay_group_of(c) or next((g for g, chans in defined.items() if c in chans), c)
+                for c in suspects}
+    groups = {g: tuple(c for c in defined.get(g, (g,)) if c in problem.outputs) for g in set(group_of.values())}
+    estimate = tuple(problem.estimate) + tuple(f"{g}.delay" for g in groups)
+    what_if = config.model_copy(update={
+        "estimate": EstimateSection(parameters=tuple(dict.fromkeys(estimate))),
+        "delays": DelaysSection(max_delay=config.delays.max_delay,
+                                groups={**config.delays.groups, **dict(problem.spec.delays), **groups}),
+    })
+    try:
+        quick = replace(options.identify, bfgs=replace(options.identify.bfgs, max_iterations=WHAT_IF_ITERATIONS))
+        p2, res, _ = identify_check(build_problem(record, what_if), method, quick, relax_noise=False,
+                                    delay_passes=WHAT_IF_DELAY_PASSES)
+    except InputError:
+        return verdicts
+    if not res.converged:  # the delays do not make sense of the record: no verdict from them
+        return verdicts
+    after = {v.channel: v for v in channel_verdicts(p2.record.channels, p2.outputs, res.residuals)}
+    names = list(res.names)
+    lags, explained = {}, set()
+    for g in groups:
+        i = names.index(f"{g}.delay")
+        lags[g] = float(res.estimates[i])
+        significant = abs(res.estimates[i]) > DELAY_SIGNIFICANCE * res.stderr[i]
+        explained |= {c for c in suspects if group_of[c] == g and significant and after[c].consistent}
+    return with_delay_lags(verdicts, lags, group_of, explained)
 
 
 def check(
@@ -104,12 +152,16 @@ def check(
     opts = options.identify
     problem, res, relaxations = identify_check(problem, method, opts, options.relax_noise, progress)
     residual_stats = residual_table(problem, res)
-    consistency = verdict_table(channel_verdicts(problem.record.channels, problem.outputs, res.residuals))
+    verdicts = channel_verdicts(problem.record.channels, problem.outputs, res.residuals)
+    verdicts = diagnose(verdicts, time=problem.record.time, outputs=problem.outputs, residuals=res.residuals,
+                        model_outputs=res.outputs, heading=res.states[:, 2], estimated=set(res.names))
+    verdicts = _delays_explain(record, config, problem, verdicts, method, options)
+    consistency = verdict_table(verdicts)
     return CheckResult(
         problem=problem,
         engine=res,
         parameters=parameter_table(res),
-        smoothed=smoothed_table(problem, res),
+        smoothed=smoothed_table(problem, res, opts.discretization),
         residual_stats=residual_stats,
         correlation=pd.DataFrame(res.correlation, index=list(res.names), columns=list(res.names)),
         initial_check=initial_check_table(problem, opts.discretization),

@@ -42,13 +42,20 @@ class CheckProblem(Problem):
         record: the record the data come from (after gating).
         config: the configuration.
         levels: channel -> :class:`~smoothid.check.noise.NoiseLevel`, inputs and outputs.
-        x0_guess: (9,) the initial-state guess the prior is centred on.
+        x0_guess: (n,) the initial-state guess the prior is centred on.
+        max_delay: bound on every delay (s).
+
+    Late channels (:class:`~smoothid.aircraft.kinematic.KinematicSpec` ``delays``) are moved
+    back by whole samples, each group by its ``<group>.delay_base``; ``data`` holds the shifted
+    measurements (:meth:`with_delay_bases`) and :meth:`unshift` moves arrays back to the
+    record's rows.
     """
 
     record: FlightRecord
     config: Config
     levels: Mapping[str, NoiseLevel]
     x0_guess: np.ndarray
+    max_delay: float = 1.0
 
     @property
     def outputs(self) -> tuple[str, ...]:
@@ -67,6 +74,59 @@ class CheckProblem(Problem):
     def noise_source(self) -> Mapping[str, str]:
         """channel -> ``"config"``, ``"estimated"`` or ``"residuals"``."""
         return MappingProxyType({c: v.source for c, v in self.levels.items()})
+
+    # Delays --------------------------------------------------------------------------------
+    def delay_bases(self, theta_full=None) -> dict[str, float]:
+        """group -> the shift (s) the data of that group carry now."""
+        theta = np.asarray(self.weights.theta0 if theta_full is None else theta_full)
+        names = self.model.full_parameter_names
+        return {g: float(theta[names.index(f"{g}.delay_base")]) for g in self.spec.delay_groups}
+
+    def _shifts(self) -> np.ndarray:
+        """(m,) whole-sample shift of each output column (0 for channels without a delay)."""
+        dt = float(np.median(np.asarray(self.data.dt)))
+        bases = self.delay_bases()
+        return np.array([int(round(bases[g] / dt)) if (g := self.spec.delay_group_of(c)) else 0
+                         for c in self.outputs])
+
+    def with_delay_bases(self, delays: Mapping[str, float]) -> "CheckProblem":
+        """The problem with each group's data shifted by its delay rounded to whole samples
+        (bounded by ``max_delay``); the held ``<group>.delay_base`` parameters say by how much."""
+        dt = float(np.median(np.asarray(self.data.dt)))
+        names = self.model.full_parameter_names
+        theta0 = np.array(self.weights.theta0)
+        start = None if self.theta is None else np.array(self.theta)
+        for g, tau in delays.items():
+            base = float(np.clip(np.round(tau / dt), -np.floor(self.max_delay / dt), np.floor(self.max_delay / dt))) * dt
+            i = names.index(f"{g}.delay_base")
+            theta0[i] = base
+            if start is not None:
+                start[i] = base
+        weights = replace(self.weights, theta0=jnp.asarray(theta0))
+        shifted = replace(self, weights=weights, theta=start)
+        z = self.record.channels[list(self.outputs)].to_numpy(dtype=float)
+        n = shifted._shifts()
+        zs = np.full_like(z, np.nan)
+        for j, k in enumerate(n):
+            if k >= 0:
+                zs[: z.shape[0] - k, j] = z[k:, j]
+            else:
+                zs[-k:, j] = z[: z.shape[0] + k, j]
+        mask = np.isfinite(zs)
+        data = replace(self.data, z=jnp.asarray(np.where(mask, zs, 0.0)), mask=jnp.asarray(mask))
+        return replace(shifted, data=data)
+
+    def unshift(self, values: np.ndarray) -> np.ndarray:
+        """(N, m) arrays in the shifted rows of ``data`` moved back to the record's rows (NaN
+        where a shifted sample has no partner)."""
+        out = np.full_like(np.asarray(values, dtype=float), np.nan)
+        N = out.shape[0]
+        for j, k in enumerate(self._shifts()):
+            if k >= 0:
+                out[k:, j] = values[: N - k, j]
+            else:
+                out[: N + k, j] = values[-k:, j]
+        return out
 
     def with_noise(self, levels: Mapping[str, NoiseLevel]) -> "CheckProblem":
         """The same problem weighted with other output noise levels (inputs keep theirs)."""
@@ -131,6 +191,61 @@ def _datum_biases(outputs) -> tuple[str, ...]:
     return tuple(f"{c}.bias" for c in (datums if fixed else datums[1:]))
 
 
+#: Delay groups of the autopilot presets (docs/decisions.md): channel -> group.
+PRESET_DELAY_GROUPS = {
+    "gnss": ("x", "y", "h", "vn", "ve", "vd", "gs", "course"),
+    "airdata": ("V", "alpha", "beta"),
+    "attitude": ("phi", "theta", "psi"),
+    "baro": ("h_baro",),
+}
+#: Delays the presets estimate by default.
+PRESET_DELAYS = ("gnss", "airdata")
+_AIRDATA = ("V", "alpha", "beta")
+_GNSS = ("x", "y", "vn", "ve", "gs", "course")
+#: 1-sigma of the weak prior on the initial random-walk wind (m/s).
+WIND_PRIOR_SIGMA = 30.0
+
+
+def _defaults(record: FlightRecord, config: Config, outputs) -> tuple[str, ...]:
+    """Parameters an autopilot preset estimates when ``[estimate]`` is not given: the GNSS and
+    air-data delays, and a constant wind when the log has airspeed and GNSS."""
+    if record.preset is None or "estimate" in config.model_fields_set:
+        return ()
+    extra = []
+    for g in PRESET_DELAYS:
+        if any(c in outputs for c in PRESET_DELAY_GROUPS[g]):
+            extra.append(f"{g}.delay")
+    if config.wind.model in (None, "constant") and any(c in outputs for c in _AIRDATA) \
+            and any(c in outputs for c in _GNSS):
+        extra += ["wind.north", "wind.east"]
+    return tuple(extra)
+
+
+def _wind_model(config: Config, estimate) -> str:
+    if config.wind.model is not None:
+        return config.wind.model
+    return "constant" if any(p.startswith("wind.") for p in estimate) else "none"
+
+
+def _delay_groups(config: Config, record: FlightRecord, outputs, estimate) -> dict[str, tuple[str, ...]]:
+    """The delay groups whose delay is estimated, restricted to the channels present."""
+    defined = dict(config.delays.groups)
+    if record.preset is not None:
+        defined = {**PRESET_DELAY_GROUPS, **defined}
+    groups = {}
+    for p in estimate:
+        name, _, kind = p.rpartition(".")
+        if kind != "delay":
+            continue
+        chans = defined.get(name, (name,) if name in channels.CATALOGUE or channels.radar_site(name) else ())
+        present = tuple(c for c in chans if c in outputs)
+        if not present:
+            raise InputError(f"parameter '{p}': none of its channels ({', '.join(chans) or name}) has data in "
+                             f"{record.source} (channels present: {', '.join(outputs)})")
+        groups[name] = present
+    return groups
+
+
 def build_problem(record: FlightRecord, config: Config) -> CheckProblem:
     """Model, weights, noise levels and starting point for a record (no computation)."""
     record = gate_record(record)
@@ -138,27 +253,46 @@ def build_problem(record: FlightRecord, config: Config) -> CheckProblem:
     if not outputs:
         raise InputError(f"{record.source}: no output channel has data; nothing to check the inputs against")
     estimate = tuple(config.estimate.parameters)
-    estimate += tuple(p for p in _datum_biases(outputs) if p not in estimate)
+    estimate += tuple(p for p in _datum_biases(outputs) + _defaults(record, config, outputs) if p not in estimate)
+    wind = _wind_model(config, estimate)
+    if wind == "constant":
+        estimate += tuple(p for p in ("wind.north", "wind.east") if p not in estimate)
+    elif any(p.startswith("wind.") for p in estimate):
+        raise InputError(f"[estimate] {', '.join(p for p in estimate if p.startswith('wind.'))}: the wind is a "
+                         f"parameter only with [wind] model = \"constant\" (it is \"{wind}\" in {config.source})")
+    if wind != "none" and not any(c in outputs for c in _AIRDATA):
+        raise InputError(f"{record.source}: a wind is to be estimated but the record has no air data (V, alpha, "
+                         "beta): without them the wind does not enter the model; set [wind] model = \"none\"")
+    delays = _delay_groups(config, record, outputs, estimate)
     present = set(INPUT_CHANNELS) | set(outputs)
     for name in estimate:
-        channel = name.rsplit(".", 1)[0]
-        if channel not in present:
+        channel, _, kind = name.rpartition(".")
+        if kind in ("bias", "scale") and channel not in present:
             raise InputError(
                 f"parameter '{name}': channel '{channel}' has no data in {record.source} "
                 f"(channels present: {', '.join(INPUT_CHANNELS + outputs)})"
             )
     radars = {name: tuple(site.position) for name, site in config.radars.items()}
-    model = model_for(KinematicSpec.make(outputs, radars, config.airdata.lever_arm))
+    wind_axes = ("north", "east", "down") if config.wind.down else ("north", "east")
+    try:
+        spec = KinematicSpec.make(outputs, radars, config.airdata.lever_arm, wind, wind_axes, delays)
+    except ValueError as exc:
+        raise InputError(f"{config.source}: {exc}") from None
+    model = model_for(spec)
     levels = noise_table(record.channels, INPUT_CHANNELS + outputs, config.noise)
     x0_guess = initial_state_guess(record, radars)
-    z = record.channels[list(outputs)].to_numpy(dtype=float)
-    data = make_data(record.time, record.inputs_array(), z)
+    n_wind = model.n - x0_guess.size
+    x0_guess = np.concatenate([x0_guess, np.zeros(n_wind)])
+    data = make_data(record.time, record.inputs_array(), record.channels[list(outputs)].to_numpy(dtype=float))
+    dt = float(np.median(np.asarray(data.dt)))
+    Q = [levels[c].sigma ** 2 for c in INPUT_CHANNELS] + [config.wind.sigma ** 2 / dt] * n_wind
     weights = make_weights(
         model,
         R=np.array([levels[c].sigma ** 2 for c in outputs]),
-        Q=np.array([levels[c].sigma ** 2 for c in INPUT_CHANNELS]),
+        Q=np.array(Q),
         x0=x0_guess,
-        P0_inv=1.0 / np.square(INITIAL_PRIOR_SIGMA),
+        P0_inv=1.0 / np.square(INITIAL_PRIOR_SIGMA + (WIND_PRIOR_SIGMA,) * n_wind),
     )
     return CheckProblem(model=model, data=data, weights=weights, estimate=estimate, x0=x0_guess,
-                        record=record, config=config, levels=MappingProxyType(levels), x0_guess=x0_guess)
+                        record=record, config=config, levels=MappingProxyType(levels), x0_guess=x0_guess,
+                        max_delay=config.delays.max_delay)

@@ -1,14 +1,26 @@
-"""Running a check's identification, with the noise relaxation of docs/decisions.md.
+"""Running a check's identification: delay re-centring and the noise relaxation.
 
-Noise levels estimated from the data are a first guess; once the identification has converged,
-output channels whose level was estimated get their residual RMS and the identification runs
-once more, warm-started where the method allows it (:attr:`~smoothid.methods.Method.warm_start`).
-Nothing is mutated: the relaxed problem and the combined result are new objects, and the
-combined result's counters and cost history cover both identifications, so that the cost of
-the check is reported honestly.
+* **Late channels** (``<group>.delay``): the model predicts a late sample to first order in
+  the part of the delay that is not a whole number of samples (``kinematic_model``), so the
+  record is shifted by the delay rounded to whole samples and the identification repeated,
+  warm-started, until the estimate stays within half a sample of the shift (at most
+  ``MAX_DELAY_PASSES`` times). The delay itself is estimated by the same Gauss-Newton sweeps
+  as every other parameter; the shift only moves the point of expansion.
+* **Noise relaxation** (docs/decisions.md): noise levels estimated from the data are a first
+  guess; once the identification has converged, output channels whose level was estimated get
+  their residual RMS and the identification runs once more, warm-started where the method
+  allows it (:attr:`~smoothid.methods.Method.warm_start`).
+
+Nothing is mutated: problems and results are new objects, and the final result's counters and
+cost history cover every identification, so that the cost of the check is reported honestly.
+Its outputs and residuals are moved back to the record's rows (:meth:`CheckProblem.unshift`).
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
 
 from smoothid.engine.identify import IdentifyOptions
 from smoothid.engine.result import IdentificationResult
@@ -17,16 +29,59 @@ from smoothid.methods import METHODS, run_method
 from .noise import relaxed_noise
 from .problem import CheckProblem
 
-__all__ = ["identify_check"]
+__all__ = ["identify_check", "MAX_DELAY_PASSES"]
+
+#: Re-centring passes of the delay shift at most.
+MAX_DELAY_PASSES = 6
+
+
+def _start(problem: CheckProblem, method: str, res: IdentificationResult) -> CheckProblem:
+    return problem.warm(res) if METHODS[method].warm_start else problem
+
+
+def _new_bases(problem: CheckProblem, res: IdentificationResult) -> dict[str, float] | None:
+    """Shifts for the delays just estimated, or None when every shift is within half a sample."""
+    groups = problem.spec.delay_groups
+    if not groups:
+        return None
+    dt = float(np.median(np.asarray(problem.data.dt)))
+    bases = problem.delay_bases(res.theta_full)
+    taus = {g: res.value(f"{g}.delay") for g in groups}
+    if not all(np.isfinite(v) for v in taus.values()):
+        return None
+    limit = np.floor(problem.max_delay / dt)
+    if all(np.clip(np.round(taus[g] / dt), -limit, limit) == np.round(bases[g] / dt) for g in groups):
+        return None
+    return taus
+
+
+def _fit_delays(problem, method, options, progress, res, passes=MAX_DELAY_PASSES):
+    for _ in range(passes):
+        if not res.converged:  # re-centring an estimate that did not converge helps nothing
+            break
+        new = _new_bases(problem, res)
+        if new is None:
+            break
+        problem = problem.with_delay_bases(new)
+        start = _start(problem, method, res).with_delay_bases(new)
+        res = run_method(method, start, options, progress).after(res)
+    return problem, res
 
 
 def identify_check(problem: CheckProblem, method: str, options: IdentifyOptions, relax_noise: bool = True,
-                   progress=None) -> tuple[CheckProblem, IdentificationResult, int]:
+                   progress=None, delay_passes: int = MAX_DELAY_PASSES
+                   ) -> tuple[CheckProblem, IdentificationResult, int]:
     """``(final problem, result, relaxation passes)`` of ``method`` on ``problem``."""
-    res = run_method(method, problem, options, progress)
-    if not relax_noise or not any(problem.levels[c].source == "estimated" for c in problem.outputs):
-        return problem, res, 0
-    relaxed = problem.with_noise(relaxed_noise(problem.levels, problem.outputs, res.residuals))
-    start = relaxed.warm(res) if METHODS[method].warm_start else relaxed
-    second = run_method(method, start, options, progress)
-    return relaxed, second.after(res), 1
+    if problem.spec.delays:
+        problem = problem.with_delay_bases(problem.delay_bases())
+    first = run_method(method, problem, options, progress)
+    problem, res = _fit_delays(problem, method, options, progress, first, delay_passes)
+    relaxations = 0
+    if relax_noise and any(problem.levels[c].source == "estimated" for c in problem.outputs):
+        relaxed = problem.with_noise(relaxed_noise(problem.levels, problem.outputs, res.residuals))
+        second = run_method(method, _start(relaxed, method, res), options, progress).after(res)
+        problem, res = _fit_delays(relaxed, method, options, progress, second, delay_passes)
+        relaxations = 1
+    if problem.spec.delays:
+        res = replace(res, outputs=problem.unshift(res.outputs), residuals=problem.unshift(res.residuals))
+    return problem, res, relaxations

@@ -1,7 +1,8 @@
 """The tables of a check, in the units a flight-test engineer reads.
 
 * parameters: one row per estimated error, SI and display units (Table 1 of the paper);
-* smoothed: one row per record row: the smoothed states, V/alpha/beta from them, and per channel
+* smoothed: one row per record row: the smoothed states, V/alpha/beta from them, the wind when
+  one is modelled (``wind.north``, ``wind.east``, ...), and per channel
   ``model.<ch>`` (the model's value of the true quantity; for inputs the smoothed rate or
   specific force, noise removed) and ``corrected.<ch>`` (the measurement with the identified
   Eq. (12) errors removed, ``(measured - bias) / scale``);
@@ -19,20 +20,42 @@ import numpy as np
 import pandas as pd
 
 from smoothid import channels
-from smoothid.aircraft.kinematic import INPUT_CHANNELS, STATE_NAMES, air_data_along, corrected_inputs
+from smoothid.aircraft.kinematic import (
+    INPUT_CHANNELS,
+    STATE_NAMES,
+    WIND_AXES,
+    air_data_along,
+    corrected_inputs,
+    wind_along,
+)
+from smoothid.engine.covariance import state_covariance
 from smoothid.engine.discretize import Discretization
+from smoothid.engine.identify import free_indices
 from smoothid.engine.result import IdentificationResult
 from smoothid.engine.smoother import outputs_along, rollout
 
 from .problem import CheckProblem
 
-__all__ = ["parameter_table", "smoothed_table", "residual_table", "initial_check_table", "display"]
+__all__ = ["parameter_table", "smoothed_table", "residual_table", "initial_check_table", "display", "parameter_kind"]
+
+
+def parameter_kind(name: str) -> tuple[str, str]:
+    """``(channel, kind)`` of a parameter name: kind ``"bias"`` or ``"scale"`` of a channel,
+    ``"delay"`` of a channel or delay group, or ``"wind"`` with the axis (``"north"``...)."""
+    head, _, tail = name.rpartition(".")
+    if head == "wind":
+        return tail, "wind"
+    return head, tail
 
 
 def display(channel: str, kind: str) -> tuple[str, str, float]:
-    """(SI unit, display unit, factor) for a parameter of ``channel`` of kind bias or scale."""
+    """(SI unit, display unit, factor) for a parameter (see :func:`parameter_kind`)."""
     if kind == "scale":
         return "1", "1", 1.0
+    if kind == "wind":
+        return "m/s", "m/s", 1.0
+    if kind == "delay":
+        return "s", "ms", 1e3
     ch = channels.channel(channel)
     return ch.si_unit, ch.display_unit, ch.display_factor
 
@@ -40,7 +63,7 @@ def display(channel: str, kind: str) -> tuple[str, str, float]:
 def parameter_table(res: IdentificationResult) -> pd.DataFrame:
     rows = []
     for name, value, err in zip(res.names, res.estimates, res.stderr):
-        channel, kind = name.rsplit(".", 1)
+        channel, kind = parameter_kind(name)
         si, du, f = display(channel, kind)
         rows.append(dict(name=name, channel=channel, kind=kind, value=float(value), stderr=float(err), unit=si,
                          display_value=float(value) * f, display_stderr=float(err) * f, display_unit=du,
@@ -56,7 +79,8 @@ def _scale_bias(res: IdentificationResult, channel: str) -> tuple[float, float]:
 _corrected_inputs_along = jax.jit(jax.vmap(corrected_inputs, in_axes=(0, None, 0)))
 
 
-def smoothed_table(problem: CheckProblem, res: IdentificationResult) -> pd.DataFrame:
+def smoothed_table(problem: CheckProblem, res: IdentificationResult, disc: Discretization = Discretization()
+                   ) -> pd.DataFrame:
     model, rec = problem.model, problem.record
     cols: dict[str, np.ndarray] = {"time": rec.time}
     for i, s in enumerate(STATE_NAMES):
@@ -66,10 +90,20 @@ def smoothed_table(problem: CheckProblem, res: IdentificationResult) -> pd.DataF
     u = jnp.asarray(rec.inputs_array())
     t = jnp.asarray(rec.time)
     states = jnp.asarray(res.states)
-    vab = np.asarray(air_data_along(states, u, theta, jnp.asarray(problem.spec.lever_arm)))
+    wind = wind_along(model, res.states, res.theta_full)
+    vab = np.asarray(air_data_along(states, u, theta, jnp.asarray(problem.spec.lever_arm), jnp.asarray(wind)))
     for i, s in enumerate(("V", "alpha", "beta")):
         cols[s] = vab[:, i]
-    w_rows = np.concatenate([res.noise, res.noise[-1:]], axis=0)  # w_k is held over [t_k, t_k+1]
+    spec = problem.spec
+    if spec.wind == "constant":
+        for a in WIND_AXES:
+            cols[f"wind.{a}"] = wind[:, WIND_AXES.index(a)]
+    elif spec.wind == "random-walk":
+        sigma = wind_sigma(problem, res, disc)
+        for i, a in enumerate(spec.wind_axes):
+            cols[f"wind.{a}"] = wind[:, WIND_AXES.index(a)]
+            cols[f"wind.{a}.sigma"] = sigma[:, i]
+    w_rows = np.concatenate([res.noise, res.noise[-1:]], axis=0)[:, : len(INPUT_CHANNELS)]  # w_k held over [t_k, t_k+1]
     true_inputs = np.asarray(_corrected_inputs_along(u, theta, jnp.asarray(w_rows)))
     h_true = np.asarray(outputs_along(model, states, u, theta_full, t, true_outputs=True))
     for i, c in enumerate(INPUT_CHANNELS):
@@ -81,6 +115,20 @@ def smoothed_table(problem: CheckProblem, res: IdentificationResult) -> pd.DataF
         cols[f"model.{c}"] = h_true[:, j]
         cols[f"corrected.{c}"] = (rec.channels[c].to_numpy(dtype=float) - b) / s
     return pd.DataFrame(cols)
+
+
+def wind_sigma(problem: CheckProblem, res: IdentificationResult, disc: Discretization = Discretization()
+               ) -> np.ndarray:
+    """1-sigma (N, axes) of a random-walk wind: the smoothed states' covariance with the
+    estimated parameters' uncertainty included (:mod:`smoothid.engine.covariance`)."""
+    model = problem.model
+    free = tuple(int(i) for i in free_indices(model, res.names))
+    cov_theta = np.nan_to_num(np.asarray(res.covariance), nan=0.0)
+    P = state_covariance(model, disc, free, jnp.asarray(res.theta_full), jnp.asarray(res.states),
+                         jnp.asarray(res.noise), problem.data, problem.weights, jnp.asarray(cov_theta))
+    idx = [model.states.index(f"wind.{a}") for a in problem.spec.wind_axes]
+    d = np.asarray(jnp.diagonal(P, axis1=1, axis2=2))[:, idx]
+    return np.sqrt(np.clip(d, 0.0, None))
 
 
 def residual_table(problem: CheckProblem, res: IdentificationResult) -> pd.DataFrame:

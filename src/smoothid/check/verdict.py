@@ -10,9 +10,15 @@ never sees:
   :func:`smoothid.check.noise.estimate_noise_sigma`): the residual RMS of a correct model is
   about this level, a model error adds to it (``ratio = rms / noise_floor``);
 * the **whiteness** of the residual: a correct model leaves white noise, a model error leaves
-  structure. The statistic is the Ljung-Box portmanteau ``Q = n (n + 2) sum_k r_k^2 / (n - k)``
-  over lags ``k = 1 .. L`` of the residual autocorrelation ``r_k`` (consecutive samples of the
-  channel), about chi-square with L degrees of freedom for white noise.
+  structure. A smoothed residual is not white even when the model is right: where the model
+  is flexible (a random-walk wind, large process noise) the smoother follows part of the noise,
+  which makes the residual's autocorrelation *negative* at short lags. A model error (a delay,
+  a wind, a bias, a drift) adds a smooth component, which makes it *positive*. The statistic is
+  therefore one-sided: ``S = sqrt(n / L) sum_{k=1..L} r_k`` over the residual autocorrelation
+  ``r_k`` of lags ``1 .. L`` (consecutive samples of the channel), about standard normal for
+  white noise, and the residual fails when ``S`` exceeds the normal quantile of
+  ``WHITENESS_ALPHA`` (the cumulative autocorrelation test; a two-sided Ljung-Box test would
+  flag the smoother's own negative correlation as a model error).
 
 A channel is *consistent* when ``ratio <= RATIO_LIMIT`` and the whiteness test passes at the
 stated false-alarm rate; both limits and the measured false-alarm rate on calm simulated
@@ -22,7 +28,7 @@ flights are in docs/benchmarks.md (Monte Carlo, ``benchmarks/verdict_false_alarm
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
@@ -37,16 +43,19 @@ __all__ = [
     "WHITENESS_LAGS",
     "WHITENESS_ALPHA",
     "ChannelVerdict",
-    "ljung_box",
+    "whiteness",
     "autocorrelation",
     "channel_verdicts",
+    "diagnose",
+    "with_delay_lags",
+    "EXPLAINED_MIN",
     "verdict_table",
     "verdict_json",
 ]
 
 #: A residual RMS above this multiple of the channel's noise floor is a model error.
 RATIO_LIMIT = 1.5
-#: Lags of the Ljung-Box statistic (fewer for short channels: at most a fifth of the samples).
+#: Lags of the whiteness statistic (fewer for short channels: at most a fifth of the samples).
 WHITENESS_LAGS = 20
 #: False-alarm probability of the whiteness test for white residuals.
 WHITENESS_ALPHA = 1e-3
@@ -61,7 +70,7 @@ class ChannelVerdict:
     rms: float
     noise_floor: float
     ratio: float
-    whiteness: float  # Ljung-Box Q
+    whiteness: float  # the cumulative autocorrelation statistic S
     whiteness_p: float  # its p-value for white residuals
     consistent: bool
     cause: str | None = None
@@ -79,16 +88,15 @@ def autocorrelation(r: np.ndarray, lags: int) -> np.ndarray:
     return np.array([float(r[:-k] @ r[k:]) / denom if k < r.size else 0.0 for k in range(1, lags + 1)])
 
 
-def ljung_box(r: np.ndarray, lags: int = WHITENESS_LAGS) -> tuple[float, float, int]:
-    """``(Q, p-value, lags used)`` of the Ljung-Box test on the series ``r``."""
+def whiteness(r: np.ndarray, lags: int = WHITENESS_LAGS) -> tuple[float, float, int]:
+    """``(S, one-sided p-value, lags used)`` of the cumulative autocorrelation test (module
+    docstring) on the series ``r``."""
     n = int(np.asarray(r).size)
     L = int(min(lags, max(1, n // 5)))
     if n < 10:
         return float("nan"), float("nan"), 0
-    rho = autocorrelation(r, L)
-    k = np.arange(1, L + 1)
-    Q = float(n * (n + 2) * np.sum(rho**2 / (n - k)))
-    return Q, float(stats.chi2.sf(Q, L)), L
+    S = float(np.sqrt(n / L) * np.sum(autocorrelation(r, L)))
+    return S, float(stats.norm.sf(S)), L
 
 
 def channel_verdicts(record_channels: pd.DataFrame, outputs, residuals: np.ndarray) -> list[ChannelVerdict]:
@@ -100,7 +108,7 @@ def channel_verdicts(record_channels: pd.DataFrame, outputs, residuals: np.ndarr
         floor = max(estimate_noise_sigma(record_channels[c].to_numpy(dtype=float)), channels.channel(c).noise_floor)
         rms = float(np.sqrt(np.mean(r**2))) if r.size else float("nan")
         ratio = rms / floor if floor > 0 else float("inf")
-        Q, p, _ = ljung_box(r)
+        Q, p, _ = whiteness(r)
         white = not (math.isfinite(p) and p < WHITENESS_ALPHA)
         ok = bool(math.isfinite(ratio) and ratio <= RATIO_LIMIT and white)
         detail = ""
@@ -109,9 +117,124 @@ def channel_verdicts(record_channels: pd.DataFrame, outputs, residuals: np.ndarr
             if not (ratio <= RATIO_LIMIT):
                 why.append(f"residual RMS {ratio:.1f} times the noise floor")
             if not white:
-                why.append(f"residual not white (Ljung-Box p = {p:.1e})")
+                why.append(f"residual not white (cumulative autocorrelation {Q:.1f}, p = {p:.1e})")
             detail = "; ".join(why)
         out.append(ChannelVerdict(c, int(r.size), rms, floor, ratio, Q, p, ok, detail=detail))
+    return out
+
+
+#: A candidate cause must explain at least this fraction of the residual's sum of squares.
+EXPLAINED_MIN = 0.3
+#: An air-data residual following the heading this closely makes a wind the suspect.
+WIND_SUSPECT = 0.5
+_AIRDATA = ("V", "alpha", "beta")
+
+
+def _explained(r: np.ndarray, X: np.ndarray) -> tuple[float, np.ndarray]:
+    """Fraction of ``r'r`` explained by least squares on the columns of ``X``, and the fit."""
+    ok = np.all(np.isfinite(X), axis=1) & np.isfinite(r)
+    if ok.sum() <= X.shape[1] + 2:
+        return 0.0, np.zeros(X.shape[1])
+    coef, *_ = np.linalg.lstsq(X[ok], r[ok], rcond=None)
+    fit = X[ok] @ coef
+    total = float(r[ok] @ r[ok])
+    return (float(fit @ fit) / total if total > 0 else 0.0), coef
+
+
+def diagnose(verdicts: list[ChannelVerdict], *, time, outputs, residuals, model_outputs, heading,
+             estimated) -> list[ChannelVerdict]:
+    """The most likely cause of each inconsistent channel, tested on its residual ``r``:
+
+    * ``"wind"``: ``r`` follows the heading (``cos psi``, ``sin psi``), as air data (and the
+      position it is fused with) do in an unmodelled steady wind;
+    * ``"delay"``: ``r`` follows the channel's own rate, ``r = -lag * dy/dt`` for a channel
+      ``lag`` seconds late; the lag is estimated by that regression and reported;
+    * ``"bias"`` / ``"scale"`` (only when not estimated): ``r`` is a constant / follows the
+      channel's value;
+    * ``"drift"``: ``r`` grows linearly with time.
+
+    Each is a least-squares fit (with a constant term); the cause is the candidate explaining
+    the largest share of ``r'r``, if that share exceeds ``EXPLAINED_MIN``; otherwise the cause
+    is ``"unexplained"``. When an air-data channel follows the heading (share at least
+    ``WIND_SUSPECT``), the wind is preferred for every channel it explains beyond
+    ``EXPLAINED_MIN``. The lag of this screen underestimates a delay (the smoother has already
+    absorbed part of it); :func:`smoothid.check.check` replaces it by a fit with the delay
+    freed. Consistent channels are returned as they are.
+    """
+    t = np.asarray(time, dtype=float)
+    one = np.ones_like(t)
+    cos_h, sin_h = np.cos(heading), np.sin(heading)
+    prepared = []
+    for j, (v, c) in enumerate(zip(verdicts, outputs)):
+        if v.consistent:
+            continue
+        r = residuals[:, j]
+        y = np.asarray(model_outputs[:, j], dtype=float)
+        if channels.channel(c).angle:
+            y = np.unwrap(y)
+        ydot = np.gradient(y, t)
+        candidates = {
+            "delay": np.column_stack([one, ydot]),
+            "drift": np.column_stack([one, t - t[0]]),
+            "wind": np.column_stack([one, cos_h, sin_h]),
+        }
+        if f"{c}.bias" not in estimated:
+            candidates["bias"] = one[:, None]
+        if f"{c}.scale" not in estimated:
+            candidates["scale"] = np.column_stack([one, y])
+        scores = {k: _explained(r, X) for k, X in candidates.items()}
+        prepared.append((j, v, c, scores))
+    # A steady wind shows first in the air data; once it does, every channel whose residual
+    # follows the heading is put down to it (the smoother spreads the error over them all).
+    wind = any(c in _AIRDATA and sc["wind"][0] >= WIND_SUSPECT for _, _, c, sc in prepared)
+    out = {}
+    for j, v, c, scores in prepared:
+        best = max(scores, key=lambda k: scores[k][0])
+        if wind and scores["wind"][0] >= EXPLAINED_MIN:
+            best = "wind"
+        share, coef = scores[best]
+        if share < EXPLAINED_MIN:
+            out[j] = replace(v, cause="unexplained", detail=v.detail + "; no simple cause (bias, scale, drift, "
+                             f"delay, wind) explains more than {EXPLAINED_MIN:.0%} of the residual")
+            continue
+        lag = None
+        if best == "delay":
+            lag = -float(coef[1])
+            text = (f"a time delay: the residual follows the channel's rate ({share:.0%} of it), lag about "
+                    f"{lag * 1e3:.0f} ms; estimate it with {c}.delay or a [delays] group")
+        elif best == "wind":
+            text = (f"an unmodelled wind: the residual follows the heading ({share:.0%} of it); estimate it with "
+                    "[wind] model = \"constant\" (or \"random-walk\")")
+        elif best == "bias":
+            text = f"an unestimated bias of {float(coef[0]):.3g} {channels.channel(c).si_unit}: add {c}.bias"
+        elif best == "scale":
+            text = f"an unestimated scale factor (residual follows the value, {share:.0%} of it): add {c}.scale"
+        else:
+            text = f"a drift of {float(coef[1]):.3g} {channels.channel(c).si_unit}/s ({share:.0%} of the residual)"
+        out[j] = replace(v, cause=best, lag=lag, detail=f"{v.detail}; likely {text}")
+    return [out.get(j, v) for j, v in enumerate(verdicts)]
+
+
+def with_delay_lags(verdicts: list[ChannelVerdict], lags: dict[str, float], group_of: dict[str, str],
+                    explained: set[str] = frozenset()) -> list[ChannelVerdict]:
+    """Verdicts with the delay causes of a refit with the groups' delays freed: channels in
+    ``explained`` (made consistent by a significant delay) and the screen's delay suspects
+    carry the fitted lag of their group."""
+    out = []
+    for v in verdicts:
+        g = group_of.get(v.channel)
+        if g not in lags or not np.isfinite(lags[g]) or not (v.channel in explained or v.cause == "delay"):
+            out.append(v)
+            continue
+        lag = float(lags[g])
+        head = v.detail.split("; likely")[0].split("; no simple cause")[0]
+        hint = f"{g}.delay" + (f" ([delays] {g} = [...])" if g != v.channel else "")
+        out.append(replace(v, cause="delay", lag=lag,
+                           detail=f"{head}; likely a time delay: with the delay of {g} estimated it is "
+                                  f"{lag * 1e3:.0f} ms and the channel is consistent; estimate it with {hint}"
+                           if v.channel in explained else
+                           f"{head}; likely a time delay: the residual follows the channel's rate; with the delay "
+                           f"of {g} estimated it is {lag * 1e3:.0f} ms; estimate it with {hint}"))
     return out
 
 

@@ -174,6 +174,7 @@ def assemble(
     t_to: float | None,
     notes: list[str],
     onboard_biases: pd.DataFrame | None = None,
+    preset: str | None = None,
 ) -> FlightRecord:
     """IMU grid + placed streams -> FlightRecord (automatic airborne segment allowed)."""
     grid, vals, imu_reasons = _imu_grid(imu_t, imu)
@@ -200,4 +201,5 @@ def assemble(
         onboard_biases=onboard_biases,
         notes=notes,
         row_label=lambda i: f"IMU sample {i + 1}",
+        preset=preset,
     )

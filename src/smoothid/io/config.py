@@ -27,6 +27,13 @@ Every key is optional and unknown keys are rejected. Example::
     [gnss]
     reference = [52.1, 4.3, 12.0]       # lat deg, lon deg, alt m
     velocity = "ned"                    # or "speed-course" (gs, course, vd) for autopilot logs
+
+    [wind]
+    model = "constant"                  # or "random-walk" (with sigma, m/s per root s) or "none"
+
+    [delays]                            # groups of late channels: parameter gnss.delay (s)
+    gnss = ["x", "y", "h", "vn", "ve", "vd"]
+    max_delay = 1.0
 """
 
 from __future__ import annotations
@@ -63,6 +70,8 @@ __all__ = [
     "ChannelMap",
     "SegmentSection",
     "GnssSection",
+    "WindSection",
+    "DelaysSection",
     "DEFAULT_ESTIMATE",
     "check_parameter",
     "config_from_dict",
@@ -72,6 +81,7 @@ __all__ = [
 DEFAULT_ESTIMATE: tuple[str, ...] = tuple(f"{c}.bias" for c in INPUTS)
 _RADAR_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _PARAM_KINDS = ("bias", "scale")
+_WIND_AXES = ("north", "east", "down")
 _Vec3 = tuple[StrictFloat, StrictFloat, StrictFloat]
 
 
@@ -149,15 +159,61 @@ def _channel_list(names: Iterable[str]) -> str:
     return ", ".join(names)
 
 
-def check_parameter(name: str, radars: Iterable[str]) -> str | None:
-    """None if ``name`` is ``<channel>.bias`` or ``<channel>.scale``, else the reason."""
+def check_parameter(name: str, radars: Iterable[str], delay_groups: Iterable[str] = ()) -> str | None:
+    """None if ``name`` is a parameter one may estimate, else the reason: ``<channel>.bias``,
+    ``<channel>.scale``, ``<channel>.delay`` or ``<group>.delay`` of a ``[delays]`` group, and
+    ``wind.north``, ``wind.east``, ``wind.down``."""
     chan, dot, kind = str(name).rpartition(".")
     known = known_channels(radars)
-    if not dot or kind not in _PARAM_KINDS:
-        return f"'{name}' is not a parameter (expected '<channel>.bias' or '<channel>.scale')"
+    if chan == "wind" and kind in _WIND_AXES:
+        return None
+    if not dot or kind not in _PARAM_KINDS + ("delay",):
+        return (f"'{name}' is not a parameter (expected '<channel>.bias', '<channel>.scale', '<channel>.delay', "
+                "'<group>.delay' or 'wind.north', 'wind.east', 'wind.down')")
+    if kind == "delay" and chan in delay_groups:
+        return None
+    if chan in INPUTS and kind == "delay":
+        return (f"'{name}': the inputs p, q, r, ax, ay, az are the time reference of the model and cannot be "
+                "delayed (delay the other channels instead)")
     if chan not in known:
         return f"'{name}': '{chan}' is not a channel (expected one of {_channel_list(known)})"
     return None
+
+
+class WindSection(_Section):
+    """``[wind]``: the air mass's motion over the earth (enters V, alpha, beta).
+
+    ``model``: ``"none"`` (calm air), ``"constant"`` (parameters ``wind.north``, ``wind.east``,
+    estimated unless ``[estimate]`` says otherwise; ``wind.down`` if listed) or
+    ``"random-walk"`` (wind states driven by process noise of ``sigma`` m/s per root second per
+    axis; north and east, and down if ``down = true``). Absent: calm air, except that the
+    autopilot presets estimate a constant wind when the log has airspeed and GNSS.
+    """
+
+    model: Literal["none", "constant", "random-walk"] | None = None
+    sigma: StrictFloat = Field(default=0.05, gt=0.0, le=10.0)
+    down: StrictBool = False
+
+
+class DelaysSection(_Section):
+    """``[delays]``: groups of output channels that share one delay, ``gnss = ["x", "y", "h"]``
+    defines the parameter ``gnss.delay`` (s); ``max_delay`` (s, default 1) bounds every delay."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    max_delay: StrictFloat = Field(default=1.0, gt=0.0, le=60.0)
+    groups: dict[str, tuple[StrictStr, ...]] = Field(default_factory=dict)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _collect_groups(cls, data):
+        if not isinstance(data, Mapping):
+            return data
+        data = dict(data)
+        groups = {k: v for k, v in data.items() if k not in ("max_delay", "groups")}
+        out = {k: v for k, v in data.items() if k in ("max_delay", "groups")}
+        if groups:
+            out["groups"] = {**dict(out.get("groups", {})), **groups}
+        return out
 
 
 class Config(_Section):
@@ -170,6 +226,8 @@ class Config(_Section):
     channels: dict[str, ChannelMap] = Field(default_factory=dict)
     segment: SegmentSection = SegmentSection()
     gnss: GnssSection = GnssSection()
+    wind: WindSection = WindSection()
+    delays: DelaysSection = DelaysSection()
 
     _source: str = PrivateAttr(default="<default configuration>")
 
@@ -185,9 +243,26 @@ class Config(_Section):
             if not (val > 0.0 and math.isfinite(val)):
                 raise ValueError(f"[noise] key '{key}': expected a positive number, got {val}")
         for p in self.estimate.parameters:
-            why = check_parameter(p, self.radars)
+            why = check_parameter(p, self.radars, self.delays.groups)
             if why:
                 raise ValueError(f"[estimate] parameters: {why}")
+        seen: dict[str, str] = {}
+        for group, chans in self.delays.groups.items():
+            if not _RADAR_NAME.match(group) or group == "wind":
+                raise ValueError(f"[delays] group name '{group}' must start with a letter and contain only letters, "
+                                 "digits, _ (and not be 'wind')")
+            if not chans:
+                raise ValueError(f"[delays] {group}: expected a list of output channels, got an empty list")
+            for c in chans:
+                if c in INPUTS:
+                    raise ValueError(f"[delays] {group}: '{c}' is an input; the inputs p, q, r, ax, ay, az are the "
+                                     "time reference of the model and cannot be delayed")
+                if c not in known:
+                    raise ValueError(f"[delays] {group}: '{c}' is not a channel (expected one of "
+                                     f"{_channel_list(known)})")
+                if c in seen:
+                    raise ValueError(f"[delays] '{c}' is in both groups '{seen[c]}' and '{group}'")
+                seen[c] = group
         if len(set(self.estimate.parameters)) != len(self.estimate.parameters):
             dup = next(p for p in self.estimate.parameters if self.estimate.parameters.count(p) > 1)
             raise ValueError(f"[estimate] parameters: '{dup}' is listed twice")
@@ -237,7 +312,7 @@ class Config(_Section):
         if not names:
             return self
         for n in names:
-            why = check_parameter(n, self.radars)
+            why = check_parameter(n, self.radars, self.delays.groups)
             if why:
                 raise InputError(f"--estimate: {why}")
         new = self.model_copy(update={"estimate": EstimateSection(parameters=tuple(names))})
@@ -246,12 +321,13 @@ class Config(_Section):
 
 
 # Allowed keys per table, for "unknown key" messages.
-_TOP_KEYS = ("estimate", "noise", "radars", "airdata", "channels", "segment", "gnss")
+_TOP_KEYS = ("estimate", "noise", "radars", "airdata", "channels", "segment", "gnss", "wind", "delays")
 _SECTION_KEYS = {
     "estimate": ("parameters",),
     "airdata": ("lever_arm",),
     "segment": ("from", "to", "auto"),
     "gnss": ("reference", "velocity"),
+    "wind": ("model", "sigma", "down"),
 }
 _NAMED_KEYS = {"radars": ("position",), "channels": ("column", "unit", "sign", "scale")}
 _VEC3_KEYS = {
@@ -277,6 +353,8 @@ _TYPE_WORDS = {
 def _where(loc: tuple) -> tuple[str, str | None, tuple[str, ...] | None]:
     """(place text, key, allowed keys) for a pydantic error location."""
     loc = tuple(str(x) for x in loc)
+    if len(loc) >= 3 and loc[:2] == ("delays", "groups"):  # [delays] groups are the table's own keys
+        loc = (loc[0],) + loc[2:]
     if not loc:
         return "", None, None
     sec = loc[0]

@@ -310,4 +310,4 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
         streams.append(Stream(ch, data[msg]["t"], data[msg]["raw:" + fld] * factor))
         notes.append(f"{ch} from {msg}.{fld} ([channels])")
     return assemble(source, imu["t"], chans, streams, config, t_from=t_from, t_to=t_to, notes=notes,
-                    onboard_biases=biases)
+                    onboard_biases=biases, preset="px4-sdlog2" if px4 else "ardupilot")

@@ -57,6 +57,8 @@ class FlightRecord:
         onboard_biases: the autopilot's own bias estimates, columns ``time`` and
             ``<input>.bias`` (SI), at their own times within the segment; None if not logged.
         notes: what the reader decided (segment, reference point, presets, dropped data).
+        preset: the autopilot preset that read the log (``"px4-ulog"``, ``"px4-sdlog2"``,
+            ``"ardupilot"``), None for tables; a preset also sets check defaults (wind, delays).
     """
 
     source: str
@@ -65,6 +67,7 @@ class FlightRecord:
     counts: dict[str, dict]
     onboard_biases: pd.DataFrame | None = None
     notes: list[str] = field(default_factory=list)
+    preset: str | None = None
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
@@ -129,6 +132,7 @@ def finish(
     notes: list[str] | None = None,
     row_label: Callable[[int], str] = lambda i: f"row {i + 1}",
     rows: np.ndarray | None = None,
+    preset: str | None = None,
 ) -> FlightRecord:
     """Select the segment, validate and build the record.
 
@@ -230,4 +234,5 @@ def finish(
             biases = None
         elif len(biases) < len(onboard_biases):
             notes.append(f"onboard biases: {len(biases)} of {len(onboard_biases)} estimates fall in the segment")
-    return FlightRecord(source=source, time=t, channels=frame, counts=counts, onboard_biases=biases, notes=notes)
+    return FlightRecord(source=source, time=t, channels=frame, counts=counts, onboard_biases=biases, notes=notes,
+                        preset=preset)

@@ -214,4 +214,5 @@ def read_ulog(path: str | Path, config: Config, *, t_from=None, t_to=None, allow
         streams = [s for s in streams if s.channel != ch]
         streams.append(Stream(ch, _time(d), np.asarray(d[fld], dtype=np.float64) * factor))
         notes.append(f"{ch} from {topic}.{fld} ([channels])")
-    return assemble(source, imu_t, chans, streams, config, t_from=t_from, t_to=t_to, notes=notes, onboard_biases=biases)
+    return assemble(source, imu_t, chans, streams, config, t_from=t_from, t_to=t_to, notes=notes, onboard_biases=biases,
+                    preset="px4-ulog")

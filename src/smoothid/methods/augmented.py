@@ -71,6 +71,7 @@ from smoothid.engine.result import IdentificationResult
 from smoothid.engine.smoother import residuals, rollout, smooth, smoothing_cost
 from smoothid.engine.status import Status
 from smoothid.engine.uncertainty import ParameterStatistics, parameter_statistics
+from smoothid.errors import InputError
 
 __all__ = ["identify_augmented", "identify_smack", "SMACK_PRIOR_SIGMA"]
 
@@ -83,8 +84,18 @@ PIN_FRACTION = 1e-3
 
 
 def _typical_error(problem: Problem, names) -> np.ndarray:
-    """Typical size of each error: 1e-2 for a scale factor, the channel's noise for a bias."""
-    return np.array([1e-2 if n.endswith(".scale") else problem.sigma(n.rsplit(".", 1)[0]) for n in names])
+    """Typical size of each error: 1e-2 for a scale factor, the channel's noise for a bias, the
+    model's own typical size for a model parameter that is neither (a wind, a delay)."""
+    model = problem.model
+
+    def one(n):
+        if n.endswith(".scale"):
+            return 1e-2
+        if n.endswith(".bias"):
+            return problem.sigma(n.rsplit(".", 1)[0])
+        return model.parameter_typical[model.parameters.index(n)]
+
+    return np.array([one(n) for n in names])
 
 
 def _augmented_model(model: Model, names: tuple[str, ...]) -> Model:
@@ -293,6 +304,9 @@ def identify_smack(
     """
     t_start = time.perf_counter()
     spec = problem.model.spec  # the kinematic model's specification: outputs, radars, lever arm
+    if spec.wind != "none" or spec.delays:
+        raise InputError("--method smack: the SMACK model of the comparison has no wind and no delays; use the "
+                         "default method (or augmented, filter-error) for a record with them")
     base = smack_model_for(spec, ())
     names = tuple(problem.estimate)
     free_indices(base, names)  # unknown or repeated names raise here, before any compilation

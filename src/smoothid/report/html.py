@@ -205,7 +205,8 @@ def _verdict(result) -> str:
                    rows, left=2, raw=True)
             + '<p class="note">Noise floor: the channel\'s white-noise level from its high-frequency content alone '
             "(third differences), independent of the model. A channel is consistent when its residual RMS is at most "
-            "1.5 times the floor and its residual passes a Ljung-Box whiteness test (20 lags, false-alarm rate 0.1 %).</p>")
+            "1.5 times the floor and its residual passes a one-sided whiteness test (the sum of its autocorrelations over "
+            "lags 1 to 20, false-alarm rate 0.1 %).</p>")
 
 
 def _parameters(result) -> str:
