@@ -174,9 +174,12 @@ class WindAxisManoeuvre:
         return jnp.stack([phi, theta, psi])
 
 
-def vsra_manoeuvre(initial_position=(-6000.0, 9000.0, 10500.0 * FT)) -> WindAxisManoeuvre:
+def vsra_manoeuvre(initial_position=(-6000.0, 9000.0, 10500.0 * FT), heading_deg: float = 300.0
+                   ) -> WindAxisManoeuvre:
     """Sec. IV manoeuvre: level at 10,500 ft on heading 300 deg for 50 s, a 60 deg left-bank
     descending 180 deg turn losing about 2,000 ft, then a climb on heading about 120 deg.
+    ``heading_deg`` flies the same manoeuvre on another initial heading (a second manoeuvre of
+    the same flight test).
 
     The push-over into the -8.5 deg descent starts at 47 s, wings level (about 30 ft lost by
     50 s), because pushing over during the roll-in would need far more than 60 deg of bank
@@ -189,7 +192,7 @@ def vsra_manoeuvre(initial_position=(-6000.0, 9000.0, 10500.0 * FT)) -> WindAxis
     gamma_desc, gamma_climb = -8.5 * DEG, 7.0 * DEG
 
     def track(t):
-        return 300.0 * DEG - omega * _window_integral(t, t_turn, t_turn_off, ramp)
+        return heading_deg * DEG - omega * _window_integral(t, t_turn, t_turn_off, ramp)
 
     def flight_path(t):
         return gamma_desc * smooth_ramp(t, 47.0, 6.0) + (gamma_climb - gamma_desc) * smooth_ramp(t, t_pull, 8.0)
@@ -208,8 +211,8 @@ def vsra_manoeuvre(initial_position=(-6000.0, 9000.0, 10500.0 * FT)) -> WindAxis
     return WindAxisManoeuvre(
         track=track, flight_path=flight_path, airspeed=airspeed, alpha=alpha, beta=beta,
         initial_position=tuple(float(v) for v in initial_position),
-        description="VSRA-like case of Sec. IV: level 10,500 ft heading 300 deg, 60 deg left "
-        "bank 180 deg descending turn (about -2,000 ft), climb on heading 120 deg",
+        description=f"VSRA-like case of Sec. IV: level 10,500 ft heading {heading_deg:g} deg, 60 deg left "
+        f"bank 180 deg descending turn (about -2,000 ft), climb on heading {(heading_deg + 180.0) % 360.0:g} deg",
     )
 
 
@@ -556,10 +559,12 @@ def vsra_case(
     missing_fraction: float = 0.0,
     radars: Mapping[str, Sequence[float]] | None = None,
     extra_outputs: Sequence[str] = (),
+    heading_deg: float = 300.0,
 ) -> SimulatedFlight:
-    """The Sec. IV VSRA case: 145 s at 20 Hz (2901 samples), Table 1 errors, two radars."""
+    """The Sec. IV VSRA case: 145 s at 20 Hz (2901 samples), Table 1 errors, two radars;
+    ``heading_deg`` the initial heading (300 deg in the paper)."""
     return simulate_flight(
-        vsra_manoeuvre(), radars=radars, rate_hz=rate_hz, duration=duration, errors=errors,
+        vsra_manoeuvre(heading_deg=heading_deg), radars=radars, rate_hz=rate_hz, duration=duration, errors=errors,
         noise=noise, missing_fraction=missing_fraction, seed=seed, extra_outputs=extra_outputs,
     )
 
