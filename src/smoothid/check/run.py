@@ -22,11 +22,21 @@ __all__ = ["identify_check"]
 
 def identify_check(problem: CheckProblem, method: str, options: IdentifyOptions, relax_noise: bool = True,
                    progress=None) -> tuple[CheckProblem, IdentificationResult, int]:
-    """``(final problem, result, relaxation passes)`` of ``method`` on ``problem``."""
+    """``(final problem, result, relaxation passes)`` of ``method`` on ``problem``.
+
+    ``progress(stage, iteration, cost)`` is called by the method; before the relaxed pass it
+    is called once with stage ``"noise relaxation"`` (the iterations and cost so far), and the
+    stages of that pass carry the suffix ``" (after noise relaxation)"``."""
     res = run_method(method, problem, options, progress)
     if not relax_noise or not any(problem.levels[c].source == "estimated" for c in problem.outputs):
         return problem, res, 0
     relaxed = problem.with_noise(relaxed_noise(problem.levels, problem.outputs, res.residuals))
     start = relaxed.warm(res) if METHODS[method].warm_start else relaxed
+    if progress is not None:  # say why the iteration count starts again
+        progress("noise relaxation", res.iterations, res.cost)
+        report = progress
+
+        def progress(stage, iteration, cost):
+            report(f"{stage} (after noise relaxation)", iteration, cost)
     second = run_method(method, start, options, progress)
     return relaxed, second.after(res), 1

@@ -64,6 +64,8 @@ class IdentificationResult:
         time: (N,); states (N, n); noise (N-1, q); costates (N, n) (zero where a method has
             none); outputs (N, m) model outputs ``E h + b``; residuals (N, m).
         cost: final J of Eq. (3); cost_history: J after each iteration, the start first.
+        history_starts: indices of ``cost_history`` where a continued identification begins
+            (:meth:`after`; the noise relaxation of a check), empty for a single one.
         gradient: (k,) dJ/dtheta at the end, natural units; gradient_norm: its inf-norm in
             the method's scaled variables.
         warnings: identifiability and convergence warnings.
@@ -95,6 +97,7 @@ class IdentificationResult:
     warnings: tuple[str, ...] = ()
     stats: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
     method: str = "smoothing"
+    history_starts: tuple[int, ...] = ()
 
     @classmethod
     def build(
@@ -173,7 +176,9 @@ class IdentificationResult:
         for k in _ADDITIVE:
             stats[k] = stats[k] + earlier.stats[k]
         stats["state_dimension"] = max(self.stats["state_dimension"], earlier.stats["state_dimension"])
-        return replace(self, stats=MappingProxyType(stats),
+        n = len(earlier.cost_history)
+        starts = tuple(earlier.history_starts) + (n,) + tuple(n + s for s in self.history_starts)
+        return replace(self, stats=MappingProxyType(stats), history_starts=starts,
                        cost_history=tuple(earlier.cost_history) + tuple(self.cost_history))
 
     # Convenience views ---------------------------------------------------------------------
