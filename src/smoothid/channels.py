@@ -45,6 +45,7 @@ __all__ = [
     "si_unit",
     "quantity",
     "suggest",
+    "closest",
 ]
 
 STANDARD_GRAVITY = 9.80665  # m/s^2, exact by definition
@@ -98,6 +99,7 @@ class Channel:
             giving the true value (outputs only; the simulator uses the same function).
         heading: reported on [0, 2 pi) (compass-type angle); residuals are wrapped.
         datum: the bias is a datum offset (reference height), not a sensor error.
+        datum_meaning: what that offset is, for the report's table of datum offsets.
         gated_below_speed: samples are not used when the speed named by ``gate`` is below this
             value (m/s): an angle of the velocity vector is undefined at rest.
         gate: ``"airspeed"`` or ``"ground_speed"``.
@@ -112,6 +114,7 @@ class Channel:
     measurement: str | None = None
     heading: bool = False
     datum: bool = False
+    datum_meaning: str = ""
     gated_below_speed: float | None = None
     gate: Literal["airspeed", "ground_speed"] | None = None
     site: str | None = None
@@ -171,12 +174,13 @@ _ENTRIES = (
     Channel("vn", "output", "speed", "North velocity", "velocity", "north_velocity"),
     Channel("ve", "output", "speed", "East velocity", "velocity", "east_velocity"),
     Channel("vd", "output", "speed", "Down velocity", "velocity", "down_velocity"),
-    Channel("h_baro", "output", "length", "Barometric height", "position", "height", datum=True),
+    Channel("h_baro", "output", "length", "Barometric height", "position", "height", datum=True,
+            datum_meaning="the barometric height at the local datum (h = 0): the barometer's reference"),
     Channel("gs", "output", "speed", "GNSS ground speed", "track", "ground_speed"),
     Channel("course", "output", "angle", "GNSS course over ground", "track", "course", heading=True,
             gated_below_speed=COURSE_MIN_SPEED, gate="ground_speed"),
     Channel("hagl", "output", "length", "Height above ground (laser or radio altimeter)", "position", "height",
-            datum=True),
+            datum=True, datum_meaning="minus the terrain height above the local datum (flat terrain)"),
 )
 
 #: Canonical (non-radar) channels by name, inputs first.
@@ -261,7 +265,19 @@ def quantity(name: str) -> str:
     return channel(name).quantity
 
 
+def closest(word: str, candidates: Iterable[str]) -> str | None:
+    """The candidate ``word`` was most likely meant to be: the same but for case, else the
+    closest by :func:`difflib.get_close_matches` (ratio at least 0.6), else None."""
+    cands = [str(c) for c in candidates]
+    w = str(word)
+    for c in cands:
+        if c.lower() == w.lower() and c != w:
+            return c
+    close = difflib.get_close_matches(w, cands, n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
 def suggest(word: str, candidates: Iterable[str]) -> str:
     """``" (did you mean 'x'?)"`` for the closest candidate, or ``""`` when none is close."""
-    close = difflib.get_close_matches(str(word), list(candidates), n=1, cutoff=0.6)
-    return f" (did you mean '{close[0]}'?)" if close else ""
+    c = closest(word, candidates)
+    return f" (did you mean '{c}'?)" if c else ""

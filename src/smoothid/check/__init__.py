@@ -21,6 +21,7 @@ from smoothid.engine.discretize import Discretization
 from smoothid.engine.identify import IdentifyOptions
 from smoothid.errors import InputError
 from smoothid.io import Config, load_config, read_record
+from smoothid.io.record import caveats
 from smoothid.methods import METHODS
 
 from .noise import NoiseLevel, estimate_noise_sigma
@@ -48,7 +49,7 @@ class CheckOptions:
 
 
 def _warnings(problem: CheckProblem, res, residual_stats: pd.DataFrame, consistency: pd.DataFrame) -> list[str]:
-    warnings = list(res.warnings)
+    warnings = caveats(problem.record.notes) + [w for w in res.warnings]
     if not res.converged:
         warnings.insert(0, f"the identification did not converge: {res.message}")
     for row in consistency.itertuples():

@@ -27,6 +27,7 @@ from smoothid.aircraft.kinematic import INPUT_CHANNELS, KinematicSpec, model_for
 from smoothid.engine.problem import Problem, make_data, make_weights
 from smoothid.errors import InputError
 from smoothid.io import Config, FlightRecord
+from smoothid.io.record import Caveat
 
 from .noise import NoiseLevel, noise_table
 from .start import INITIAL_PRIOR_SIGMA, initial_state_guess
@@ -105,8 +106,8 @@ def gate_record(record: FlightRecord) -> FlightRecord:
         limit = members[0].gated_below_speed
         speed = _gate_speed(record, gate)
         if speed is None:
-            notes.append(f"{', '.join(c.name for c in members)} not gated at low speed: no {gate.replace('_', ' ')} "
-                         "channel in the record")
+            notes.append(Caveat(f"{', '.join(c.name for c in members)} not gated at low speed: no "
+                                f"{gate.replace('_', ' ')} channel in the record"))
             continue
         slow = np.isfinite(speed) & (speed < limit)
         if not np.any(slow):
@@ -136,7 +137,8 @@ def build_problem(record: FlightRecord, config: Config) -> CheckProblem:
     record = gate_record(record)
     outputs = tuple(c for c in record.outputs if np.any(np.isfinite(record.channels[c].to_numpy(dtype=float))))
     if not outputs:
-        raise InputError(f"{record.source}: no output channel has data; nothing to check the inputs against")
+        raise InputError(f"{record.source}: no output channel has data; nothing to check the inputs against (add "
+                         "attitudes, GNSS, air data, barometric height or radar channels)")
     estimate = tuple(config.estimate.parameters)
     estimate += tuple(p for p in _datum_biases(outputs) if p not in estimate)
     present = set(INPUT_CHANNELS) | set(outputs)
@@ -145,7 +147,7 @@ def build_problem(record: FlightRecord, config: Config) -> CheckProblem:
         if channel not in present:
             raise InputError(
                 f"parameter '{name}': channel '{channel}' has no data in {record.source} "
-                f"(channels present: {', '.join(INPUT_CHANNELS + outputs)})"
+                f"(remove it from --estimate or [estimate]; channels present: {', '.join(INPUT_CHANNELS + outputs)})"
             )
     radars = {name: tuple(site.position) for name, site in config.radars.items()}
     model = model_for(KinematicSpec.make(outputs, radars, config.airdata.lever_arm))

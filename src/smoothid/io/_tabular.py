@@ -12,9 +12,9 @@ import numpy as np
 import pandas as pd
 
 from smoothid.errors import InputError
-from smoothid.channels import INPUTS
+from smoothid.channels import INPUTS, closest, radar_site
 from smoothid.io.config import Config
-from smoothid.io.record import FlightRecord, _fmt_t, finish
+from smoothid.io.record import Caveat, FlightRecord, _fmt_t, finish
 from smoothid.io.units import parse_header, si_factor
 
 
@@ -65,7 +65,7 @@ def table_to_record(
     by_name: dict[str, str] = {}
     for k, (name, _unit) in parsed.items():
         if name in by_name:
-            raise InputError(f"{source}: {noun} '{name}' appears twice")
+            raise InputError(f"{source}: {noun} '{name}' appears twice (rename or drop one)")
         by_name[name] = k
     known = config.known_channels
     cfg_name = config.source
@@ -88,7 +88,8 @@ def table_to_record(
         header_unit = parsed[key][1]
         unit = cm.unit if cm.unit is not None else header_unit
         if cm.unit is not None and header_unit is not None and cm.unit != header_unit:
-            notes.append(f"{noun} '{key}': unit {cm.unit} from [channels] used instead of the header's {header_unit}")
+            notes.append(Caveat(f"{noun} '{key}': unit {cm.unit} from [channels] used instead of the header's "
+                                f"{header_unit}"))
         plan[target] = (key, unit, cm.sign, cm.scale)
         used.add(key)
     for key, (name, unit) in parsed.items():
@@ -106,13 +107,26 @@ def table_to_record(
     for key in columns:
         if owners[key] not in used_owners:
             name = parsed[key][0] if owners[key] == key else owners[key]
+            rs = radar_site(name)
+            if rs is not None and rs[0] not in config.radars:
+                raise InputError(
+                    f"{source}: unknown {noun} '{name}': no position for radar site '{rs[0]}': "
+                    f"add [radars.{rs[0]}] position = [north, east, up] (m, about the local origin) to the "
+                    f"configuration{f' {cfg_name}' if not cfg_name.startswith('<') else ''}"
+                )
+            near = closest(name, ("time",) + tuple(known))
+            hint = f": did you mean '{near}'?" if near else ""
             raise InputError(
-                f"{source}: unknown {noun} '{name}' (expected time, a channel ({', '.join(known)}), "
+                f"{source}: unknown {noun} '{name}'{hint} (expected time, a channel ({', '.join(known)}), "
                 f"or a {noun} mapped in [channels]{unknown_hint})"
             )
 
     # --- time ----------------------------------------------------------------------------
     if "time" not in plan:
+        near = closest("time", [parsed[k][0] for k in columns])
+        if near:
+            raise InputError(f"{source}: no 'time' {noun}: is it '{near}'? (rename it to 'time', or map it "
+                             f"with [channels] time = {{ column = \"{near}\" }})")
         raise InputError(
             f"{source}: no 'time' {noun} (expected a {noun} 'time' in seconds, or [channels] "
             f"time = {{ column = ... }})"
@@ -123,13 +137,13 @@ def table_to_record(
     bad = ~np.isfinite(time)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise InputError(f"{source}: time is missing or not finite at {row_label(i)}")
+        raise InputError(f"{source}: time is missing or not finite at {row_label(i)} (every row needs a time in s)")
     steps = np.diff(time)
     if (steps <= 0).any():
         i = int(np.flatnonzero(steps <= 0)[0]) + 1
         raise InputError(
             f"{source}: time is not strictly increasing at {row_label(i)} "
-            f"({_fmt_t(time[i])} s after {_fmt_t(time[i - 1])} s)"
+            f"({_fmt_t(time[i])} s after {_fmt_t(time[i - 1])} s; sort the rows or drop the repeated one)"
         )
 
     # --- channels ------------------------------------------------------------------------

@@ -52,7 +52,7 @@ from pydantic import (
 )
 
 from smoothid.errors import InputError
-from smoothid.channels import INPUTS, known_channels, radar_channels
+from smoothid.channels import INPUTS, closest, known_channels, radar_channels
 from smoothid.io.units import check_unit
 
 __all__ = [
@@ -153,10 +153,16 @@ def check_parameter(name: str, radars: Iterable[str]) -> str | None:
     """None if ``name`` is ``<channel>.bias`` or ``<channel>.scale``, else the reason."""
     chan, dot, kind = str(name).rpartition(".")
     known = known_channels(radars)
+    near = closest(name, [f"{c}.{k}" for c in known for k in _PARAM_KINDS])
+    hint = f": did you mean '{near}'?" if near else ""
     if not dot or kind not in _PARAM_KINDS:
-        return f"'{name}' is not a parameter (expected '<channel>.bias' or '<channel>.scale')"
+        return f"'{name}' is not a parameter{hint} (expected '<channel>.bias' or '<channel>.scale')"
     if chan not in known:
-        return f"'{name}': '{chan}' is not a channel (expected one of {_channel_list(known)})"
+        site = chan.rpartition("_")[0] if chan.rpartition("_")[2] in ("range", "bearing", "elevation") else ""
+        if site and site not in radars:
+            return (f"'{name}': radar site '{site}' is not configured (add [radars.{site}] position = "
+                    "[north, east, up] in m to the configuration)")
+        return f"'{name}': '{chan}' is not a channel{hint} (expected one of {_channel_list(known)})"
     return None
 
 
@@ -181,7 +187,9 @@ class Config(_Section):
         known = self.known_channels
         for key, val in self.noise.items():
             if key not in known:
-                raise ValueError(f"[noise] key '{key}' is not a channel (expected one of {_channel_list(known)})")
+                near = closest(key, known)
+                hint = f"; did you mean '{near}'?" if near else ""
+                raise ValueError(f"[noise] key '{key}' is not a channel (expected one of {_channel_list(known)}){hint}")
             if not (val > 0.0 and math.isfinite(val)):
                 raise ValueError(f"[noise] key '{key}': expected a positive number, got {val}")
         for p in self.estimate.parameters:
@@ -193,8 +201,10 @@ class Config(_Section):
             raise ValueError(f"[estimate] parameters: '{dup}' is listed twice")
         for key, cm in self.channels.items():
             if key != "time" and key not in known:
+                near = closest(key, ("time",) + known)
+                hint = f": did you mean '{near}'?" if near else ""
                 raise ValueError(
-                    f"[channels] key '{key}' is not a channel (expected time or one of {_channel_list(known)})"
+                    f"[channels] key '{key}' is not a channel{hint} (expected time or one of {_channel_list(known)})"
                 )
             if cm.unit is not None:
                 why = check_unit(cm.unit, key)
@@ -306,8 +316,10 @@ def _describe(err: Mapping) -> str:
         return f"{prefix}key '{base}': expected a list of 3 numbers ({_VEC3_KEYS[base]})"
     if typ == "extra_forbidden":
         what = "section" if not place else "key"
+        near = closest(key, allowed) if allowed else None
+        hint = f"; did you mean '{near}'?" if near else ""
         exp = f" (expected one of {', '.join(allowed)})" if allowed else ""
-        return f"{prefix}unknown {what} '{key}'{exp}"
+        return f"{prefix}unknown {what} '{key}'{exp}{hint}"
     if typ == "missing":
         return f"{prefix}key '{key}' is required"
     text = _TYPE_WORDS.get(typ)
@@ -329,7 +341,8 @@ def config_from_dict(data: Mapping, source: str = "<configuration>") -> Config:
     try:
         cfg = Config.model_validate(dict(data))
     except ValidationError as exc:
-        errs = exc.errors()
+        # an unknown key first: a misspelt key also makes the right one "missing"
+        errs = sorted(exc.errors(), key=lambda e: e["type"] != "extra_forbidden")
         more = f" (and {len(errs) - 1} more)" if len(errs) > 1 else ""
         raise InputError(f"{source}: {_describe(errs[0])}{more}") from None
     cfg._source = source

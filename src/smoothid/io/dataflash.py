@@ -31,7 +31,7 @@ from smoothid.errors import InputError
 from smoothid.io._geo import geodetic_to_local, wrap_2pi
 from smoothid.io._multirate import Stream, assemble, gnss_velocity_streams, log_mappings, quiet
 from smoothid.io.config import Config
-from smoothid.io.record import ESTIMATED_ATTITUDE_NOTE, FlightRecord
+from smoothid.io.record import ESTIMATED_ATTITUDE_NOTE, Caveat, FlightRecord
 from smoothid.io.units import _factor
 
 __all__ = ["read_dataflash"]
@@ -230,8 +230,8 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
         if damage:
             text = f"DataFlash log is truncated or corrupt ({'; '.join(damage)})"
             if not allow_truncated:
-                raise InputError(f"{source}: {text}; read it anyway with allow_truncated=True")
-            notes.append(text + f"; read the {n} messages found")
+                raise InputError(f"{source}: {text}; read it anyway with --allow-truncated (allow_truncated=True from Python)")
+            notes.append(Caveat(text + f"; read the {n} messages found"))
         if "IMU" not in r.name_to_id:
             raise InputError(f"{source}: no IMU messages (expected message IMU with gyro and accelerometer fields)")
         imu_fmt = r.formats[r.name_to_id["IMU"]]
@@ -268,7 +268,7 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
     if "IMU" not in data:
         raise InputError(f"{source}: no IMU samples (the IMU message is declared but never logged)")
     for name, missing in skipped_types.items():
-        notes.append(f"message {name} ignored: it lacks the preset's field(s) {missing}")
+        notes.append(Caveat(f"message {name} ignored: it lacks the preset's field(s) {missing}"))
     if before_time:
         notes.append(f"{before_time} messages before the first TIME message ignored")
 
@@ -298,7 +298,7 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
     if spd in data:
         streams.append(Stream("V", data[spd]["t"], data[spd]["TrueSpeed" if px4 else "Airspeed"]))
         if not px4:
-            notes.append("V from ARSP.Airspeed (the sensor's airspeed, not corrected to true airspeed)")
+            notes.append(Caveat("V from ARSP.Airspeed (the sensor's airspeed, not corrected to true airspeed)"))
     if not px4 and "AOA" in data:
         streams += [Stream("alpha", data["AOA"]["t"], data["AOA"]["AOA"]),
                     Stream("beta", data["AOA"]["t"], data["AOA"]["SSA"])]

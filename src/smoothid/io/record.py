@@ -18,6 +18,8 @@ from smoothid.channels import CANONICAL, INPUTS
 from smoothid.io.config import Config
 
 __all__ = [
+    "Caveat",
+    "caveats",
     "FlightRecord",
     "finish",
     "MIN_SAMPLES",
@@ -27,8 +29,23 @@ __all__ = [
 ]
 
 MIN_SAMPLES = 10
+
+
+class Caveat(str):
+    """A note the user must weigh before trusting the numbers (the segment was chosen for
+    them, the log is damaged, a channel is not an independent sensor ...). It is a ``str``,
+    so notes stay plain text; a check lists every caveat among its warnings."""
+
+    __slots__ = ()
+
+
+def caveats(notes) -> list[str]:
+    """The notes that are :class:`Caveat` s, in order."""
+    return [n for n in notes if isinstance(n, Caveat)]
+
+
 #: Said of autopilot logs whose attitude comes from the onboard estimator.
-ESTIMATED_ATTITUDE_NOTE = (
+ESTIMATED_ATTITUDE_NOTE = Caveat(
     "phi, theta, psi are the autopilot estimator's outputs, computed from these same gyros: "
     "they are not independent sensors, so their residuals are small and the gyro biases are "
     "relative to the estimator's attitude"
@@ -149,7 +166,7 @@ def finish(
     b = t_to if t_to is not None else config.segment.to
     if a is not None or b is not None:
         if a is not None and b is not None and not a < b:
-            raise InputError(f"{source}: segment start {a} s is not before its end {b} s")
+            raise InputError(f"{source}: segment start {a} s is not before its end {b} s (give --from below --to)")
         lo = time[0] if a is None else float(a)
         hi = time[-1] if b is None else float(b)
         seg_text = f"{_fmt_t(lo)}-{_fmt_t(hi)} s"
@@ -159,18 +176,19 @@ def finish(
         if seg is None:
             lo, hi = time[0], time[-1]
             seg_text = ""
-            notes.append(
+            notes.append(Caveat(
                 "no airborne segment found (height never rose "
                 f"{AIRBORNE_HEIGHT:g} m above the first sample and GNSS speed never exceeded "
                 f"{AIRBORNE_SPEED:g} m/s); using the whole log"
-            )
+            ))
         else:
             lo, hi = seg
             seg_text = f"{_fmt_t(lo)}-{_fmt_t(hi)} s"
-            notes.append(
-                f"segment {seg_text} (automatic: height > {AIRBORNE_HEIGHT:g} m above the first "
-                f"sample or GNSS speed > {AIRBORNE_SPEED:g} m/s, +-{AIRBORNE_MARGIN:g} s margin)"
-            )
+            notes.append(Caveat(
+                f"segment {seg_text} chosen automatically (height > {AIRBORNE_HEIGHT:g} m above the first "
+                f"sample or GNSS speed > {AIRBORNE_SPEED:g} m/s, +-{AIRBORNE_MARGIN:g} s margin); "
+                "give --from/--to or [segment] to choose it"
+            ))
     else:
         lo, hi = time[0], time[-1]
         seg_text = ""
@@ -178,7 +196,8 @@ def finish(
     n = int(keep.sum())
     if n < MIN_SAMPLES:
         where = f" in segment {seg_text}" if seg_text else ""
-        raise InputError(f"{source}: too little data: {n} samples{where} (expected at least {MIN_SAMPLES})")
+        fix = "; widen --from/--to or [segment]" if seg_text else ""
+        raise InputError(f"{source}: too little data: {n} samples{where} (expected at least {MIN_SAMPLES}{fix})")
 
     # --- inputs ------------------------------------------------------------------------
     missing = [c for c in INPUTS if c not in data]
@@ -211,7 +230,7 @@ def finish(
         used = int((finite & keep).sum())
         counts[c] = {"used": used, "dropped": int(sum(reasons.values())), "reason": _reason_text(reasons)}
         if used == 0:
-            notes.append(f"channel {c} has no sample in the segment; left out")
+            notes.append(Caveat(f"channel {c} has no sample in the segment; left out"))
             continue
         cols[c] = v[keep]
     for c, reasons in dropped.items():  # channels the reader saw but could not place at all

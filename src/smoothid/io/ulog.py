@@ -34,7 +34,7 @@ from smoothid.errors import InputError
 from smoothid.io._geo import geodetic_to_local, quat_to_euler, wrap_2pi
 from smoothid.io._multirate import Stream, assemble, gnss_velocity_streams, log_mappings, quiet
 from smoothid.io.config import Config
-from smoothid.io.record import ESTIMATED_ATTITUDE_NOTE, FlightRecord
+from smoothid.io.record import ESTIMATED_ATTITUDE_NOTE, Caveat, FlightRecord
 
 __all__ = ["read_ulog"]
 
@@ -104,11 +104,11 @@ def read_ulog(path: str | Path, config: Config, *, t_from=None, t_to=None, allow
     if damage:
         text = f"{source}: ULog is truncated or corrupt ({'; '.join(damage)})"
         if not allow_truncated:
-            raise InputError(text + "; read it anyway with allow_truncated=True")
-        notes.append(text.split(": ", 1)[1] + "; read up to the damage")
+            raise InputError(text + "; read it anyway with --allow-truncated (allow_truncated=True from Python)")
+        notes.append(Caveat(text.split(": ", 1)[1] + "; read up to the damage"))
     if ulog.dropouts:
         lost = sum(d.duration for d in ulog.dropouts)
-        notes.append(f"logger reported {len(ulog.dropouts)} dropouts ({lost} ms in total)")
+        notes.append(Caveat(f"logger reported {len(ulog.dropouts)} dropouts ({lost} ms in total)"))
 
     topics: dict[str, dict] = {}
     for d in ulog.data_list:
@@ -177,7 +177,8 @@ def read_ulog(path: str | Path, config: Config, *, t_from=None, t_to=None, allow
             Stream("y", t, np.asarray(lpos["y"], float), [("local position not valid", xy_bad)]),
             Stream("h", t, -np.asarray(lpos["z"], float), [("local height not valid", z_bad)]),
         ]
-        notes.append("x y h from vehicle_local_position (no GNSS fix): the EKF's estimate, about its origin")
+        notes.append(Caveat("x y h from vehicle_local_position (no GNSS fix): the EKF's estimate, about its "
+                            "origin, not an independent sensor"))
 
     air = topics.get("vehicle_air_data")
     if air is not None and len(air["timestamp"]) and "baro_alt_meter" in air:
