@@ -1,8 +1,12 @@
-"""End to end on the real autopilot logs of ../shared/data (issue 5 acceptance)."""
+"""End to end on the real autopilot logs of ../shared/data (issue 5 acceptance; issue 13: the
+report of a real log shows what matters)."""
 
+import base64
 import json
+from html import escape as html_escape
 import math
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -14,11 +18,20 @@ DATA = Path(os.environ.get("SMOOTHID_SHARED_DATA", Path(__file__).resolve().pare
 OCTO = DATA / "px4_octo_flight_01_07_59.px4log"
 ULOG = DATA / "px4_vtol_ground_sample_log_small.ulg"
 runner = CliRunner()
+need_octo = pytest.mark.skipif(not OCTO.exists(), reason="shared flight logs not present")
 
 
-@pytest.mark.skipif(not OCTO.exists(), reason="shared flight logs not present")
-def test_octorotor_flight_checks_with_the_preset_alone(tmp_path):
-    res = runner.invoke(app, ["check", str(OCTO), "--out", str(tmp_path), "--quiet"])
+@pytest.fixture(scope="module")
+def octo(tmp_path_factory):
+    """The octorotor log checked once from the command line, with the preset alone."""
+    out = tmp_path_factory.mktemp("octo")
+    res = runner.invoke(app, ["check", str(OCTO), "--out", str(out), "--quiet"])
+    return res, out
+
+
+@need_octo
+def test_octorotor_flight_checks_with_the_preset_alone(octo):
+    res, tmp_path = octo
     assert res.exit_code == 0, res.stderr
     out = json.loads((tmp_path / "parameters.json").read_text())
     assert out["converged"]
@@ -34,6 +47,89 @@ def test_octorotor_flight_checks_with_the_preset_alone(tmp_path):
     html = (tmp_path / "report.html").read_text()
     assert "Samples per channel" in html and "5496" in html  # IMU samples in the airborne segment
     assert "not independent sensors" in html  # the attitude is the autopilot's own estimate
+
+
+def _figures(html) -> dict[str, str]:
+    """alt text -> SVG document of each figure of the report."""
+    found = re.findall(r'<img alt="([^"]+)" src="data:image/svg\+xml;base64,([A-Za-z0-9+/=]+)"', html)
+    return {alt: base64.b64decode(b).decode("utf-8") for alt, b in found}
+
+
+def _panels(svg: str) -> dict[str, str]:
+    """panel title -> the SVG of that panel (from its title to the next one)."""
+    parts = re.split(r'(<text [^>]*font-weight="bold">[^<]*</text>)', svg)
+    out = {}
+    for head, body in zip(parts[1::2], parts[2::2]):
+        out[re.sub(r"<[^>]+>", "", head)] = body
+    return out
+
+
+GNSS = {"North position x": "x", "East position y": "y", "Height h": "h", "North velocity vn": "vn",
+        "East velocity ve": "ve", "Down velocity vd": "vd"}
+
+
+@need_octo
+def test_every_gnss_panel_of_the_octorotor_report_has_points(octo):
+    res, out = octo
+    html = (out / "report.html").read_text()
+    used = json.loads((out / "parameters.json").read_text())["samples"]
+    figs = _figures(html)
+    # Each GNSS channel appears in the initial check and after identification (two figures,
+    # position and velocity groups, each with a measured and a residual column).
+    checked = 0
+    for alt in ("initial check position", "initial check velocity", "after identification position",
+                "after identification velocity"):
+        for title, body in _panels(figs[alt]).items():
+            if title not in GNSS:
+                continue
+            # the left panel's measured markers: one round-capped "h0" per GNSS fix in the
+            # segment (338 at 5 Hz; fewer than two per pixel column, so none is thinned)
+            markers = re.findall(r'<path d="([^"]+)" fill="none" stroke="#1f77b4"[^>]*stroke-linecap="round"', body)
+            assert markers, (alt, title)
+            assert markers[0].count("h0") == used[GNSS[title]]["used"], (alt, title)
+            checked += 1
+    assert checked == 4 * 3
+    # the right-hand residual / difference panels are markers too, and not empty
+    residual_markers = re.findall(r'stroke="#2ca02c" stroke-width="[0-9.]+" stroke-linecap="round"',
+                                  figs["after identification velocity"])
+    assert len(residual_markers) == 3
+
+
+@need_octo
+def test_every_caveat_of_the_octorotor_log_is_a_warning(octo):
+    from smoothid.io import read_record
+    from smoothid.io.record import Caveat
+
+    res, out = octo
+    notes = read_record(OCTO).notes
+    caveats = [n for n in notes if isinstance(n, Caveat)]
+    # what a flight-test engineer must know about this log, independently of the code's
+    # classification: the segment was chosen automatically, the attitudes are the estimator's
+    assert any(n.startswith("segment ") and "automatic" in n for n in caveats)
+    assert any("not independent sensors" in n for n in caveats)
+    html = (out / "report.html").read_text()
+    box = html[html.index('class="warn"'):]
+    box = box[: box.index("</div>")]
+    assert "Warnings: none" not in html
+    for c in caveats:
+        assert f"<li>{html_escape(c)}</li>" in box, c
+    assert set(caveats) <= set(json.loads((out / "parameters.json").read_text())["warnings"])
+
+
+@need_octo
+def test_octorotor_report_has_the_flight_path_and_the_datum_apart(octo):
+    res, out = octo
+    html = (out / "report.html").read_text()
+    figs = _figures(html)
+    for alt in ("flight path", "air data", "inputs"):
+        assert alt in figs, sorted(figs)
+    assert {"Ground track", "Height"} <= set(_panels(figs["flight path"]))
+    # the barometric reference is a datum offset, not a sensor error compared with zero
+    datum = html[html.index('<section id="datum">'):]
+    datum = datum[: datum.index("</section>")]
+    errors = html[html.index('<section id="parameters">'):]
+    errors = errors[: errors.index("</section>")]
+    assert "h_baro.bias" in datum and "h_baro.bias" not in errors
 
 
 @pytest.mark.skipif(not ULOG.exists(), reason="shared flight logs not present")

@@ -67,7 +67,12 @@ def _variant(result, *, outputs=None, record=None, engine=None, warnings=None):
 
 
 def _images(html):
-    return re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', html)
+    """The embedded figures (SVG since issue 12; PNG before)."""
+    return re.findall(r'src="data:image/(?:png|svg\+xml);base64,([A-Za-z0-9+/=]+)"', html)
+
+
+def _svgs(html):
+    return [base64.b64decode(b).decode("utf-8") for b in _images(html)]
 
 
 # ------------------------------------------------------------------------------------------
@@ -80,12 +85,13 @@ def test_self_contained(page):
     assert len(page) < 3e6
 
 
-def test_embedded_images_are_png(page):
+def test_embedded_images_are_svg(page):
     images = _images(page)
-    # initial check: attitudes + 2 radars; after: attitudes + 2 radars; convergence
-    assert len(images) == 7
-    for b64 in images:
-        assert base64.b64decode(b64)[:8] == PNG_MAGIC
+    # flight path, air data, inputs; initial check: attitudes + 2 radars; after: attitudes +
+    # 2 radars; convergence (figures are SVG since issue 12, and the flight path is new)
+    assert len(images) == 10
+    for svg in _svgs(page):
+        assert svg.startswith("<svg") and svg.endswith("</svg>")
 
 
 def test_header(page, result):
@@ -213,13 +219,13 @@ def test_missing_radar_and_attitudes(result):
     att = _variant(result, outputs=("phi", "theta", "psi"))
     assert not any("radar" in n for n in available_figures(att))
     no_radar = render_report(att, dpi=40)
-    assert len(_images(no_radar)) == 3  # initial attitudes, after attitudes, convergence
+    assert len(_images(no_radar)) == 6  # flight path, air data, inputs, initial and after attitudes, convergence
     assert "Radar radar1" not in no_radar.split('<section id="samples">')[0]
     assert figure_png(att, "overview", dpi=30)[:8] == PNG_MAGIC
     radar_only = ("radar1_range", "radar1_bearing", "radar1_elevation")
     res = _variant(result, outputs=radar_only)
     html = render_report(res, dpi=40)
-    assert len(_images(html)) == 3  # initial radar1, after radar1, convergence
+    assert len(_images(html)) == 6  # flight path, air data, inputs, initial and after radar1, convergence
     assert "attitudes" not in available_figures(res)
     assert figure_png(res, "overview")[:8] == PNG_MAGIC
 
@@ -255,3 +261,171 @@ def test_save_overview_png(result, tmp_path):
     assert data[:8] == PNG_MAGIC
     width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
     assert width > height > 300
+
+
+# ------------------------------------------------------------------------------------------
+# Issue 13: the flight-test data report; issue 12: drawing decimated
+
+
+from smoothid.report import figure_svg, svg as svgplot  # noqa: E402
+from smoothid.report.figures import natural_angle  # noqa: E402
+
+
+def _section(html, anchor):
+    sec = html[html.index(f'<section id="{anchor}"'):]
+    return sec[: sec.index("</section>")]
+
+
+def test_first_page_order_and_verdict(page, result):
+    # verdict, errors, warnings and run details come before the first figure
+    first_figure = page.index("<figure")
+    for anchor in ("verdict", "parameters", "warnings", "summary"):
+        assert page.index(f'<section id="{anchor}"') < first_figure
+    assert "CONSISTENT." in _section(page, "verdict") and result.consistency["consistent"].all()
+    run = _section(page, "summary")
+    import smoothid
+
+    assert f"smoothid {smoothid.__version__}" in run and "Noise levels used" in run
+    assert "Python API: smoothid.check(...)" in run  # no command line: said so
+
+
+def test_figures_numbered_and_captioned(page):
+    numbers = [int(n) for n in re.findall(r"<figcaption><b>Figure (\d+)\.</b>", page)]
+    assert numbers == list(range(1, len(_images(page)) + 1))
+    for alt in ("flight path", "air data", "inputs"):
+        assert f'alt="{alt}"' in page
+
+
+def test_print_css_keeps_headings_with_figures(page):
+    assert "@media print" in page and "break-after:avoid" in page and "break-inside:avoid" in page
+    figures = _section(page, "figures")
+    # the heading and the first figure are one unbreakable block
+    assert figures.index('<div class="keep">') < figures.index("<h2>") < figures.index("</figure>") \
+        < figures.index("</div>")
+
+
+def test_no_negative_zero_anywhere(page):
+    text = re.sub(r'src="data:[^"]+"', "", page)
+    assert not re.search(r"(?<![\w.])[-\u2212]0(\.0+)?(?![\w.])", text)
+
+
+def test_true_values_beside_the_estimates(result):
+    sim_truth = {"p.bias": 0.018 * math.pi / 180, "phi.scale": 1.018}  # Table 1 (the simulator's errors)
+    html = render_report(result.with_truth(sim_truth, source="truth.json"), dpi=30)
+    sec = _section(html, "parameters")
+    assert "True value" in sec and "(value \u2212 true) / std. error" in sec and "truth.json" in sec
+    p = result.parameters.set_index("name")
+    z = (p.loc["p.bias", "value"] - sim_truth["p.bias"]) / p.loc["p.bias", "stderr"]
+    assert f"<td>0.0180</td><td>{z:.1f}</td>" in sec  # 0.018 deg/s with the estimate's 4 decimals
+    # a parameter the truth leaves out is nominal: q.bias true 0
+    zq = p.loc["q.bias", "value"] / p.loc["q.bias", "stderr"]
+    assert f"<td>0.0000</td><td>{zq:.1f}</td>" in sec
+
+
+def test_other_parameter_kinds_and_unidentifiable(result):
+    # rows the wind and hostile-input work will add: a wind component, a delay, an
+    # unidentifiable parameter (stderr None); the report must not fail on any of them
+    extra = pd.DataFrame([
+        dict(name="wind.north", channel="wind", kind="north", value=3.2, stderr=0.1, unit="m/s", display_value=3.2,
+             display_stderr=0.1, display_unit="m/s", initial=0.0),
+        dict(name="V.delay", channel="V", kind="delay", value=0.12, stderr=0.01, unit="s", display_value=0.12,
+             display_stderr=0.01, display_unit="s", initial=0.0),
+    ], index=["wind.north", "V.delay"])
+    params = pd.concat([result.parameters.assign(identifiable=True), extra.assign(identifiable=True)])
+    params.loc["theta.bias"] = dict(name="theta.bias", channel="theta", kind="bias", value=0.0, stderr=None,
+                                    unit="rad", display_value=0.0, display_stderr=None, display_unit="deg",
+                                    initial=0.0, identifiable=False)
+    html = render_report(dataclasses.replace(result, parameters=params), dpi=30)
+    other = _section(html, "other")
+    assert '<td class="l">wind.north</td><td class="l">wind</td><td>3.20 \u00b1 0.10</td><td>m/s</td>' in other
+    assert '<td class="l">V.delay</td><td class="l">time delay</td>' in other
+    assert "not identifiable" in _section(html, "parameters")
+
+
+def test_convergence_marks_the_relaxation_and_has_integer_ticks(result):
+    e = result.engine
+    hist = tuple(e.cost_history) + (e.cost_history[-1] * 0.9, e.cost_history[-1] * 0.8)
+    engine = dataclasses.replace(e, cost_history=hist, history_starts=(len(e.cost_history),))
+    res = dataclasses.replace(result, engine=engine)
+    text = figure_svg(res, "convergence")
+    assert "noise relaxation" in text
+    ticks = re.findall(r'text-anchor="middle" fill="#222">([^<]+)</text>', text)
+    assert ticks and all(t.lstrip("\u2212").isdigit() for t in ticks if t != "iteration")
+    html = render_report(res, dpi=30)
+    assert "2 (after noise relaxation)" in _section(html, "convergence")
+
+
+def test_envelope_keeps_every_spike():
+    n = 200_000
+    t = np.arange(n) * 1e-3
+    rng = np.random.default_rng(0)
+    y = rng.normal(size=n)
+    spikes = [1234, 77_777, 150_001]
+    y[spikes] = [40.0, -55.0, 33.0]
+    x, e = svgplot.envelope(t, y, 400)
+    assert x.size <= 2 * 400 + 2 and e.size == x.size
+    for i in spikes:
+        assert y[i] in e  # the extreme samples are kept exactly
+    assert np.nanmax(e[np.isfinite(e)]) == y.max() and np.nanmin(e[np.isfinite(e)]) == y.min()
+    # short series are drawn as they are
+    x2, y2 = svgplot.envelope(t[:500], y[:500], 400)
+    assert np.array_equal(y2, y[:500])
+
+
+def test_envelope_breaks_at_gaps_and_joins_missing_samples():
+    t = np.concatenate([np.arange(100) * 0.1, 50.0 + np.arange(100) * 0.1])
+    y = np.ones(200)
+    y[10] = np.nan  # a missing sample: joined across
+    x, _ = svgplot.envelope(t, y, 1000)
+    assert int(np.sum(~np.isfinite(x))) == 1  # one break, at the 40 s gap
+
+
+def test_sparse_channels_are_markers():
+    grid = np.full(830, np.nan)
+    grid[::17] = 1.0  # 5 Hz samples on an 83 Hz grid
+    assert svgplot.is_sparse(grid)
+    assert not svgplot.is_sparse(np.ones(830))
+    dense_with_holes = np.ones(830)
+    dense_with_holes[::4] = np.nan
+    assert not svgplot.is_sparse(dense_with_holes)
+
+
+def test_headings_on_their_natural_range():
+    deg = math.pi / 180
+    # a heading from 10 to 80 deg, stored a turn up: shown 10 to 80, not 370 to 440
+    (a,) = natural_angle("psi", (np.linspace(10, 80, 50) + 360) * deg)
+    assert np.allclose([a.min(), a.max()], [10, 80])
+    # crossing north, 350 -> 20 deg: shown -10 .. 20, one branch, no wrap
+    raw = np.mod(np.linspace(350, 380, 50), 360) * deg
+    (b,) = natural_angle("psi", raw)
+    assert b.min() > -11 and b.max() < 21 and np.all(np.abs(np.diff(b)) < 5)
+    # more than a turn: [0, 360) with a break at each wrap
+    (c,) = natural_angle("psi", np.linspace(0, 3 * 360 - 10, 300) * deg)
+    finite = c[np.isfinite(c)]
+    assert finite.min() >= 0 and finite.max() < 360 and np.isinf(c).sum() == 2
+    # attitudes on (-180, 180]
+    (d,) = natural_angle("phi", np.array([350.0, 10.0]) * deg)
+    assert np.allclose(d, [-10.0, 10.0])
+
+
+def test_tick_labels_one_format_no_negative_zero():
+    assert svgplot.tick_labels(svgplot.linear_ticks(-0.5, 0.5, target=4)) == ["\u22120.50", "\u22120.25", "0.00", "0.25",
+                                                                    "0.50"]
+    assert list(svgplot.linear_ticks(0, 3.4, target=8, integer=True)) == [0, 1, 2, 3]
+    assert svgplot.tick_labels([0.0, 100.0, 200.0]) == ["0", "100", "200"]
+
+
+def test_python_api(result, tmp_path):
+    import smoothid
+    from smoothid.errors import InputError
+
+    names = dir(smoothid)
+    assert "jax" not in names and {"check", "inspect", "CheckResult", "InputError", "__version__"} <= set(names)
+    assert set(smoothid.__all__) <= set(names)
+    assert issubclass(InputError, ValueError)
+    p = result.parameters
+    assert p.loc["phi.scale", "value"] == pytest.approx(float(p[p["name"] == "phi.scale"]["value"].iloc[0]))
+    text = result.summary()
+    assert "deg/s" in text and "phi.scale" in text and "CONSISTENT" in text
+    path = result.write_report(tmp_path / "r")
+    assert path.name == "report.html" and path.read_text().startswith("<!DOCTYPE html>")

@@ -1,47 +1,59 @@
-"""Figures of a consistency check (the paper's Figs. 2 to 6) as PNG images.
+"""Figures of a consistency check (the paper's Figs. 2 to 6 and the flight path), described once.
 
-Every figure is drawn with matplotlib's Agg backend on a private ``Figure`` (no pyplot state,
-so report generation is thread-safe and never opens a window). Values are shown in display
-units (deg, deg/s, g, m, m/s; the catalogue, :mod:`smoothid.channels`). Heading-like channels
-(``psi`` and radar bearings) are unwrapped for plotting; differences of angles are always
-wrapped to (-180, 180] deg, as the identification wraps angle residuals.
+Each builder returns a :class:`smoothid.report.svg.Figure` (panels of series, in display
+units: deg, deg/s, g, m, m/s from the catalogue, :mod:`smoothid.channels`). The report draws
+it as SVG (:func:`figure_svg`, :mod:`smoothid.report.svg`: fast, vector, decimated per pixel
+column); :func:`figure_png` draws the same description with matplotlib for use elsewhere.
 
-Figure names understood by :func:`figure_png` (see :func:`available_figures`):
+Angles are shown on their natural range: attitudes, air-data and elevation angles on
+(-180, 180] deg; headings (``psi``, course, radar bearings) on [0, 360) deg, or on
+(-180, 180] when the flight crosses north, and wrapped (the line broken at the wrap) only when
+they span more than a turn. Differences of angles are wrapped to (-180, 180] deg, as the
+identification wraps angle residuals. A channel sampled slower than the grid (GNSS on the IMU
+grid of an autopilot log) is drawn as markers.
 
-* ``"overview"``: after identification, attitudes and each radar side by side (Figs. 4, 5).
-* ``"initial:<group>"``: measured vs integrated with nominal parameters (Figs. 2, 3).
-* ``"after:<group>"``: measured vs model outputs after identification (Figs. 4 to 6).
-* ``"residuals:<group>"``: output residuals after identification.
-* ``"convergence"``: cost against iteration.
-* ``"onboard_biases"``: the onboard estimator's biases against the identified ones.
+Figure names understood by :func:`figure_svg` and :func:`figure_png` (see
+:func:`available_figures`):
 
-``<group>`` is ``attitudes``, ``radar:<site>``, ``position``, ``velocity`` or ``air_angles``.
+* ``"flight_path"``: ground track coloured by time, and height against time;
+* ``"air_data"``: airspeed, angle of attack and sideslip reconstructed from the kinematics;
+* ``"inputs"``: measured rates and specific forces against the corrected, smoothed ones;
+* ``"wind"``: the estimated wind, when the result has one;
+* ``"initial:<group>"``: measured vs integrated with nominal parameters (Figs. 2, 3);
+* ``"after:<group>"``: measured vs model outputs after identification, residuals (Figs. 4-6);
+* ``"residuals:<group>"``: output residuals after identification;
+* ``"convergence"``: cost against iteration, relaxation passes marked;
+* ``"onboard_biases"``: the onboard estimator's biases against the identified ones;
+* ``"overview"``: attitudes and each radar side by side (Figs. 4, 5).
+
+``<group>`` is a key of :data:`smoothid.channels.FIGURE_GROUPS` present in the result
+(``attitudes``, ``radar:<site>``, ``position``, ``velocity``, ``track``, ``air_angles``).
 """
 
 from __future__ import annotations
 
-import io
 import math
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-
-import numpy as np  # noqa: E402
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from smoothid import channels as catalogue  # noqa: E402
+from smoothid import channels as catalogue
+from smoothid.report import svg
+from smoothid.report.svg import COLORS, ColorPath, Figure, HLine, Panel, Points, Series, VLine
 
 __all__ = [
     "DPI",
-    "MAX_PLOT_POINTS",
+    "PATH_FIGURES",
     "available_figures",
     "channel_groups",
     "display_factor",
+    "figure_svg",
     "figure_png",
-    "fig_to_png",
+    "make_figure",
+    "flight_path_figure",
+    "air_data_figure",
+    "inputs_figure",
+    "wind_figure",
     "initial_check_figure",
     "after_identification_figure",
     "residuals_figure",
@@ -50,16 +62,16 @@ __all__ = [
     "overview_figure",
     "save_overview_png",
     "is_heading",
+    "natural_angle",
     "unwrap_nan",
     "wrap_deg",
 ]
 
 DPI = 100
-#: Longer series are thinned by a constant stride before plotting (render time, not file size).
-MAX_PLOT_POINTS = 6000
+#: Flight-path figures, in report order.
+PATH_FIGURES = ("flight_path", "air_data", "inputs", "wind")
 
-_MEASURED_STYLE = dict(color="tab:blue", lw=0.9, label="measured")
-_MODEL_STYLE = dict(color="tab:red", lw=1.1, ls="--")
+_DEG = 180.0 / math.pi
 
 
 # ------------------------------------------------------------------------------------------
@@ -102,11 +114,6 @@ def unwrap_nan(values_rad: np.ndarray) -> np.ndarray:
     return v
 
 
-def _first_finite(v: np.ndarray) -> float:
-    f = v[np.isfinite(v)]
-    return float(f[0]) if f.size else float("nan")
-
-
 def _align_turns(reference: np.ndarray, other: np.ndarray) -> np.ndarray:
     """Shift an unwrapped heading by whole turns so that it starts next to ``reference``."""
     both = np.isfinite(reference) & np.isfinite(other)
@@ -116,44 +123,67 @@ def _align_turns(reference: np.ndarray, other: np.ndarray) -> np.ndarray:
     return other + 2.0 * math.pi * k
 
 
-def comparable(channel: str, measured: np.ndarray, model: np.ndarray):
-    """Measured and model series in display units, ready to overlay, and their difference.
+def _break_wraps(values_deg: np.ndarray) -> np.ndarray:
+    """A break (``inf``, see :func:`smoothid.report.svg.envelope`) in place of each sample that
+    jumps by more than half a turn from the previous one, so that no line crosses the plot at a
+    wrap (that one sample is not drawn)."""
+    v = np.array(values_deg, dtype=float)
+    idx = np.flatnonzero(np.isfinite(v))
+    if idx.size > 1:
+        v[idx[1:][np.abs(np.diff(v[idx])) > 180.0]] = np.inf
+    return v
 
-    Headings are unwrapped separately and the model is shifted by whole turns to start near
-    the measurement; the difference ``measured - model`` is wrapped for every angle channel.
-    """
+
+def natural_angle(channel: str, *series_rad) -> list[np.ndarray]:
+    """Series of one angle channel in deg, on one common natural branch (module docstring).
+
+    Non-angles are only converted to display units."""
     unit, f = display_factor(channel)
-    meas = np.asarray(measured, dtype=float)
-    mod = np.asarray(model, dtype=float)
-    if is_heading(channel):
-        meas = unwrap_nan(meas)
-        mod = _align_turns(meas, unwrap_nan(mod))
-    diff = (meas - mod) * f
+    arrays = [np.asarray(s, dtype=float) for s in series_rad]
+    if not _is_angle(channel):
+        return [a * f for a in arrays]
+    if not is_heading(channel):
+        return [_break_wraps(wrap_deg(a * f)) for a in arrays]
+    ref = unwrap_nan(arrays[0])
+    un = [ref] + [_align_turns(ref, unwrap_nan(a)) for a in arrays[1:]]
+    un = [a * f for a in un]
+    finite = np.concatenate([a[np.isfinite(a)] for a in un]) if un else np.array([])
+    if finite.size == 0:
+        return un
+    lo, hi = float(finite.min()), float(finite.max())
+    if hi - lo < 360.0:
+        k = -math.floor(lo / 360.0)
+        if hi + 360.0 * k < 360.0:  # fits [0, 360)
+            return [a + 360.0 * k for a in un]
+        k = math.ceil((-180.0 - lo) / 360.0)
+        if lo + 360.0 * k > -180.0 and hi + 360.0 * k <= 180.0:  # crosses north: (-180, 180]
+            return [a + 360.0 * k for a in un]
+    return [_break_wraps(np.mod(a, 360.0)) for a in un]
+
+
+def comparable(channel: str, measured: np.ndarray, model: np.ndarray):
+    """Measured and model series in display units on one natural branch, and their difference
+    ``measured - model`` (wrapped for angles)."""
+    unit, f = display_factor(channel)
+    meas, mod = natural_angle(channel, measured, model)
+    diff = (np.asarray(measured, dtype=float) - np.asarray(model, dtype=float)) * f
     if _is_angle(channel):
         diff = wrap_deg(diff)
-    return meas * f, mod * f, diff, unit
-
-
-def _stride(n: int) -> int:
-    return max(1, int(math.ceil(n / MAX_PLOT_POINTS)))
-
-
-def fig_to_png(fig: Figure, dpi: int = DPI) -> bytes:
-    """PNG bytes of a figure (Agg canvas)."""
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    return buf.getvalue()
-
-
-def _new_figure(rows: int, cols: int, width: float = 10.0, row_height: float = 2.2, sharex=True):
-    fig = Figure(figsize=(width, 0.8 + row_height * rows), layout="constrained")
-    axes = fig.subplots(rows, cols, sharex=sharex, squeeze=False)
-    return fig, axes
+    return meas, mod, diff, unit
 
 
 def _label(channel: str, unit: str) -> str:
-    return f"{channel} [{unit}]"
+    """Axis label: the channel's name (a radar channel's suffix: the panel title names the
+    site) and its unit."""
+    rs = catalogue.radar_site(channel)
+    return f"{rs[1] if rs else channel} [{unit}]"
+
+
+def _measured_series(t, values, label="measured", color=COLORS["measured"], sparse=None) -> Series:
+    sparse = svg.is_sparse(values) if sparse is None else sparse
+    if sparse:
+        return Series(t, values, color=color, markers=True, size=3.2, label=label)
+    return Series(t, values, color=color, width=0.9, label=label)
 
 
 # ------------------------------------------------------------------------------------------
@@ -204,64 +234,61 @@ def _integrated_channels(result) -> list[str]:
 
 
 # ------------------------------------------------------------------------------------------
-# Figures
+# Figures of Sec. IV
 
 
-def _comparison_figure(time, series, title: str, model_label: str, diff_title: str | None = None,
-                       sigmas=None, diff_name: str = "difference") -> Figure:
-    """Rows of (measured and model overlaid | measured - model) for each channel.
-
-    ``sigmas`` (channel -> SI noise level) adds dotted +- sigma lines to the difference.
-    """
-    fig, axes = _new_figure(len(series), 2)
-    step = _stride(len(time))
-    t = np.asarray(time)[::step]
-    for row, (channel, meas, mod) in enumerate(series):
-        m, y, d, unit = comparable(channel, meas, mod)
-        ax, axd = axes[row]
-        ax.plot(t, m[::step], **_MEASURED_STYLE)
-        ax.plot(t, y[::step], label=model_label, **_MODEL_STYLE)
-        ax.set_ylabel(_label(channel, unit))
-        axd.plot(t, d[::step], color="tab:green", lw=0.8)
-        axd.axhline(0.0, color="0.5", lw=0.6)
+def _comparison(name, time, rows, title, caption, other_label, other_color, other_dash, diff_label,
+                sigmas=None, row_height=92.0) -> Figure:
+    """Rows of (measured and other overlaid | measured - other) for each channel."""
+    grid = []
+    for i, (channel, meas, other) in enumerate(rows):
+        m, y, d, unit = comparable(channel, meas, other)
+        sparse = svg.is_sparse(meas)
+        left = Panel([_measured_series(time, m, sparse=sparse),
+                      Series(time, y, color=other_color, width=1.1, dash=other_dash, label=other_label)],
+                     ylabel=_label(channel, unit), title=catalogue.channel(channel).label)
+        right_items = [HLine(0.0, color="#999", dash=None, width=0.6),
+                       Series(time, d, color=COLORS["residual"], width=0.8, markers=sparse, size=2.6)]
         sigma = (sigmas or {}).get(channel)
         if sigma:
             f = display_factor(channel)[1]
-            for s in (-sigma * f, sigma * f):
-                axd.axhline(s, color="0.3", lw=0.7, ls=":")
-        axd.set_ylabel(f"{diff_name} [{unit}]")
-        ax.grid(alpha=0.3)
-        axd.grid(alpha=0.3)
-    axes[0, 0].legend(loc="best", fontsize=8)
-    axes[0, 0].set_title("measured and " + model_label, fontsize=9)
-    axes[0, 1].set_title(diff_title or "measured \u2212 " + model_label, fontsize=9)
-    for ax in axes[-1]:
-        ax.set_xlabel("time [s]")
-    fig.suptitle(title)
-    return fig
+            right_items += [HLine(-sigma * f, color="#222", dash="2 2", width=1.0),
+                            HLine(sigma * f, color="#222", dash="2 2", width=1.0)]
+        right = Panel(right_items, ylabel=_label(channel, unit), title=diff_label if i == 0 else "")
+        grid.append([left, right])
+    legend = [Series([], [], color=COLORS["measured"], label="measured"),
+              Series([], [], color=other_color, dash=other_dash, width=1.1, label=other_label),
+              Series([], [], color=COLORS["residual"], label=diff_label)]
+    if sigmas:
+        legend.append(Series([], [], color="#222", dash="2 2", label="\u00b1 assumed noise \u03c3"))
+    return Figure(name, grid, title=title, caption=caption, legend=legend, row_height=row_height)
 
 
 def initial_check_figure(result, group: str) -> Figure:
     """Figs. 2 and 3: measured outputs against the record integrated with nominal parameters."""
     title, chans = _group(result, group, _integrated_channels(result))
     ic = result.initial_check
-    series = [(c, _measured(result, c), ic[f"integrated.{c}"].to_numpy(dtype=float)) for c in chans]
-    return _comparison_figure(ic["time"].to_numpy(), series,
-                              f"Initial consistency check: {title}", "integrated")
+    rows = [(c, _measured(result, c), ic[f"integrated.{c}"].to_numpy(dtype=float)) for c in chans]
+    return _comparison(
+        f"initial:{group}", ic["time"].to_numpy(), rows, f"Initial consistency check: {title}",
+        "Measured outputs (left) against Eqs. (16) to (18) integrated from the measured rates and specific "
+        "forces with nominal parameters (no bias, unit scale factors), from the initial-state guess; right: "
+        "measured \u2212 integrated. A drift here is what the identification must explain.",
+        "integrated", COLORS["integrated"], "5 3", "measured \u2212 integrated")
 
 
 def after_identification_figure(result, group: str) -> Figure:
-    """Figs. 4 to 6: measured outputs against model outputs ``E h + b`` after identification.
-
-    The right-hand column is the residual (wrapped for angles), with the assumed noise level.
-    """
+    """Figs. 4 to 6: measured outputs against model outputs ``E h + b`` after identification."""
     outputs = list(result.problem.outputs)
     title, chans = _group(result, group, outputs)
     e = result.engine
-    series = [(c, _measured(result, c), e.outputs[:, outputs.index(c)]) for c in chans]
-    return _comparison_figure(e.time, series, f"Consistency check after identification: {title}", "model",
-                              diff_title="residual, measured \u2212 model (dotted: \u00b1 assumed noise \u03c3)",
-                              sigmas=result.problem.noise, diff_name="residual")
+    rows = [(c, _measured(result, c), e.outputs[:, outputs.index(c)]) for c in chans]
+    return _comparison(
+        f"after:{group}", e.time, rows, f"After identification: {title}",
+        "Measured outputs (left) against the model outputs with the identified output errors (E h + b, "
+        "measured space); right: residual, measured \u2212 model (wrapped for angles), with \u00b1 the noise "
+        "standard deviation assumed in the last identification.",
+        "model", COLORS["model"], "5 3", "residual", sigmas=result.problem.noise)
 
 
 def residuals_figure(result, group: str) -> Figure:
@@ -269,39 +296,57 @@ def residuals_figure(result, group: str) -> Figure:
     outputs = list(result.problem.outputs)
     title, chans = _group(result, group, outputs)
     e = result.engine
-    fig, axes = _new_figure(len(chans), 1, row_height=1.6)
-    step = _stride(len(e.time))
-    for ax, c in zip(axes[:, 0], chans):
+    rows = []
+    for c in chans:
         unit, f = display_factor(c)
-        ax.plot(e.time[::step], e.residuals[::step, outputs.index(c)] * f, color="tab:purple", lw=0.6)
+        r = e.residuals[:, outputs.index(c)] * f
         sigma = result.problem.noise.get(c)
+        items = [HLine(0.0, color="#999", dash=None, width=0.6),
+                 Series(e.time, r, color=COLORS["residual"], width=0.8, markers=svg.is_sparse(r), size=2.6)]
         if sigma:
-            for s in (-sigma * f, sigma * f):
-                ax.axhline(s, color="0.4", lw=0.6, ls=":")
-        ax.set_ylabel(_label(c, unit))
-        ax.grid(alpha=0.3)
-    axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle(f"Residuals after identification: {title} (dotted: \u00b1 assumed noise \u03c3)")
-    return fig
+            items += [HLine(-sigma * f, color="#222", dash="2 2", width=1.0),
+                      HLine(sigma * f, color="#222", dash="2 2", width=1.0)]
+        rows.append([Panel(items, ylabel=_label(c, unit), title=catalogue.channel(c).label)])
+    return Figure(f"residuals:{group}", rows, title=f"Residuals after identification: {title}",
+                  caption="Residual, measured \u2212 model, with \u00b1 the assumed noise standard deviation (dotted).",
+                  row_height=70.0)
 
 
 def convergence_figure(result) -> Figure:
-    """Cost J (Eq. 3) against quasi-Newton iteration, and J - J_final on a log scale."""
-    cost = np.asarray(result.engine.cost_history, dtype=float)
-    fig, axes = _new_figure(1, 2, width=9.0, row_height=2.8, sharex=False)
-    it = np.arange(cost.size)
-    axes[0, 0].plot(it, cost, "o-", ms=3)
-    axes[0, 0].set_ylabel("cost J")
-    excess = cost - cost[-1] if cost.size else cost
-    keep = excess > 0
-    if keep.any():
-        axes[0, 1].semilogy(it[keep], excess[keep], "o-", ms=3, color="tab:orange")
-    axes[0, 1].set_ylabel("J \u2212 J_final")
-    for ax in axes[0]:
-        ax.set_xlabel("iteration")
-        ax.grid(alpha=0.3, which="both")
-    fig.suptitle("Convergence of the smoothing identification")
-    return fig
+    """Cost J (Eq. 3) against iteration on a log scale, each identification pass marked."""
+    e = result.engine
+    cost = np.asarray(e.cost_history, dtype=float)
+    it = np.arange(cost.size, dtype=float)
+    starts = [0] + [int(s) for s in getattr(e, "history_starts", ()) if 0 < int(s) < cost.size] + [cost.size]
+    left, right = [], []
+    for k, (a, b) in enumerate(zip(starts[:-1], starts[1:])):
+        color = COLORS["measured"] if k == 0 else COLORS["corrected"]
+        left.append(Series(it[a:b], cost[a:b], color=color, width=1.2))
+        left.append(Series(it[a:b], cost[a:b], color=color, markers=True, size=5.0))
+        excess = cost[a:b] - cost[b - 1]
+        keep = excess > 0
+        if keep.any():
+            right.append(Series(it[a:b][keep], excess[keep], color=color, width=1.2))
+            right.append(Series(it[a:b][keep], excess[keep], color=color, markers=True, size=5.0))
+        if k > 0:
+            line = VLine(a - 0.5, color=COLORS["corrected"], text="noise relaxation")
+            left.append(line)
+            right.append(VLine(a - 0.5, color=COLORS["corrected"]))
+    passes = len(starts) - 1
+    caption = ("Cost J of Eq. (3) after each parameter update, the start first (left), and J \u2212 J_final of "
+               "its pass (right), both on log scales.")
+    if passes > 1:
+        caption += (" The dashed line marks the noise relaxation: output noise levels are set to the residual RMS "
+                    "and the identification runs again, warm-started; J changes because its weights changed, "
+                    "and the iteration count continues.")
+    return Figure(
+        "convergence",
+        [[Panel(left, ylabel="cost J", yscale="log", integer_x=True, xlabel="iteration"),
+          Panel(right, ylabel="J \u2212 J_final", yscale="log", integer_x=True, xlabel="iteration")]],
+        title="Convergence of the identification", caption=caption, sharex=False, row_height=170.0,
+        legend=[Series([], [], color=COLORS["measured"], label="first identification")]
+        + ([Series([], [], color=COLORS["corrected"], label="after noise relaxation")] if passes > 1 else []),
+    )
 
 
 def onboard_bias_figure(result) -> Figure | None:
@@ -312,54 +357,193 @@ def onboard_bias_figure(result) -> Figure | None:
     cols = [c for c in ob.columns if c.endswith(".bias") and c != "time"]
     if not cols:
         return None
-    fig, axes = _new_figure(len(cols), 1, width=8.0, row_height=1.4)
     names = list(result.engine.names)
     t = ob["time"].to_numpy(dtype=float)
-    for ax, c in zip(axes[:, 0], cols):
+    rows = []
+    for c in cols:
         channel = c[: -len(".bias")]
         unit, f = display_factor(channel)
-        ax.plot(t, ob[c].to_numpy(dtype=float) * f, lw=0.9, label="onboard")
+        items = [Series(t, ob[c].to_numpy(dtype=float) * f, color=COLORS["measured"], width=1.0)]
         if c in names:
-            ax.axhline(result.engine.estimates[names.index(c)] * f, **_MODEL_STYLE, label="identified")
-        ax.set_ylabel(_label(c, unit), fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="best", fontsize=8)
-    axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle("Onboard bias estimates")
-    return fig
+            items.append(HLine(float(result.engine.estimates[names.index(c)]) * f, color=COLORS["model"], dash="5 3",
+                               width=1.2))
+        rows.append([Panel(items, ylabel=_label(c, unit), title=catalogue.channel(channel).label)])
+    return Figure("onboard_biases", rows, title="Onboard bias estimates",
+                  caption="The autopilot estimator's own bias estimates (solid) against the biases identified by this "
+                          "check (dashed). The estimator may use another sign convention.",
+                  legend=[Series([], [], color=COLORS["measured"], label="onboard"),
+                          Series([], [], color=COLORS["model"], dash="5 3", label="identified")],
+                  row_height=62.0)
 
 
 def overview_figure(result) -> Figure:
     """Figs. 4 and 5 side by side: attitudes and each radar, measured vs model after identification.
 
-    Falls back to the other output groups when there are no attitudes or radars.
-    """
+    Falls back to the other output groups when there are no attitudes or radars."""
     outputs = list(result.problem.outputs)
     groups = [g for g in channel_groups(outputs) if g[0] == "attitudes" or g[0].startswith("radar:")]
     groups = groups or channel_groups(outputs)[:2]
-    rows = max(len(g[2]) for g in groups)
-    fig, axes = _new_figure(rows, len(groups), width=4.2 * len(groups) + 1.0, row_height=2.0)
+    nrows = max(len(g[2]) for g in groups)
     e = result.engine
-    step = _stride(len(e.time))
-    t = e.time[::step]
+    grid = [[None] * len(groups) for _ in range(nrows)]
     for col, (_, title, chans) in enumerate(groups):
-        axes[0, col].set_title(title)
-        for row in range(rows):
-            ax = axes[row, col]
-            if row >= len(chans):
-                ax.set_visible(False)
-                continue
-            c = chans[row]
+        for row, c in enumerate(chans):
             m, y, _, unit = comparable(c, _measured(result, c), e.outputs[:, outputs.index(c)])
-            ax.plot(t, m[::step], **_MEASURED_STYLE)
-            ax.plot(t, y[::step], label="model", **_MODEL_STYLE)
-            ax.set_ylabel(_label(c, unit))
-            ax.grid(alpha=0.3)
-        axes[len(chans) - 1, col].set_xlabel("time [s]")
-        axes[len(chans) - 1, col].xaxis.set_tick_params(labelbottom=True)
-    axes[0, 0].legend(loc="best", fontsize=8)
-    fig.suptitle("Consistency check after identification: measured and model outputs")
-    return fig
+            grid[row][col] = Panel([_measured_series(e.time, m),
+                                    Series(e.time, y, color=COLORS["model"], dash="5 3", width=1.1, label="model")],
+                                   ylabel=_label(c, unit), title=title if row == 0 else "")
+    return Figure("overview", grid, title="After identification: measured and model outputs",
+                  legend=[Series([], [], color=COLORS["measured"], label="measured"),
+                          Series([], [], color=COLORS["model"], dash="5 3", label="model")], row_height=110.0)
+
+
+# ------------------------------------------------------------------------------------------
+# Flight path (reconstruction)
+
+
+def _smoothed(result, column: str) -> np.ndarray | None:
+    sm = result.smoothed
+    if sm is None or column not in sm.columns:
+        return None
+    return sm[column].to_numpy(dtype=float)
+
+
+def flight_path_figure(result) -> Figure | None:
+    """Ground track (north against east, equal scales) and height against time, the
+    reconstructed path coloured by time, with the measured positions."""
+    t = _smoothed(result, "time")
+    x, y, h = (_smoothed(result, c) for c in ("x", "y", "h"))
+    if t is None or x is None or y is None or h is None:
+        return None
+    t0, t1 = float(t[0]), float(t[-1])
+    track = [ColorPath(y, x, t, t0, t1)]
+    height = [ColorPath(t, h, t, t0, t1)]
+    legend = [Series([], [], color=svg.colormap(0.5)[0], width=1.6, label="reconstructed (colour: time)")]
+    rec = result.problem.record.channels
+    if "x" in rec.columns and "y" in rec.columns:
+        track.insert(0, Series(rec["y"].to_numpy(float), rec["x"].to_numpy(float), color="#bbbbbb", markers=True,
+                               size=3.0))
+        legend.append(Series([], [], color="#bbbbbb", markers=True, label="GNSS position"))
+    if "h" in rec.columns:
+        height.insert(0, Series(t, rec["h"].to_numpy(float), color="#bbbbbb", markers=True, size=3.0))
+        if "x" not in rec.columns:
+            legend.append(Series([], [], color="#bbbbbb", markers=True, label="GNSS height"))
+    datum_labels = {"h_baro": "barometric height, datum removed", "hagl": "height above ground + terrain"}
+    for c, label in datum_labels.items():
+        corr = _smoothed(result, f"corrected.{c}")
+        if corr is not None and np.isfinite(corr).any():
+            height.insert(0, _measured_series(t, corr, color=COLORS["light"]))
+            legend.append(Series([], [], color=COLORS["light"], label=label))
+    sites = getattr(result.problem.config, "radars", {}) or {}
+    if sites:
+        track.append(Points([float(s.position[1]) for s in sites.values()],
+                            [float(s.position[0]) for s in sites.values()], texts=list(sites), shape="triangle"))
+        legend.append(Series([], [], color=COLORS["black"], markers=True, label="radar site"))
+    ok = np.flatnonzero(np.isfinite(x) & np.isfinite(y))
+    if ok.size:
+        track.append(Points([float(y[ok[0]])], [float(x[ok[0]])], texts=["start"], shape="circle",
+                            color=svg.colormap(0.0)[0]))
+        track.append(Points([float(y[ok[-1]])], [float(x[ok[-1]])], texts=["end"], shape="square",
+                            color=svg.colormap(1.0)[0]))
+    return Figure(
+        "flight_path",
+        [[Panel(track, ylabel="north x [m]", xlabel="east y [m]", equal=True, title="Ground track"),
+          Panel(height, ylabel="height h [m]", xlabel="time [s]", title="Height", time_strip=(t0, t1))]],
+        title="Reconstructed flight path",
+        caption="The smoothed trajectory of the kinematic model (Eqs. 16, 17), coloured by time (the strip along "
+                "the time axis is the key): left, the ground track with north up and equal scales; right, the "
+                "height above the local datum. Measurements are drawn with their identified errors removed.",
+        legend=legend, sharex=False, row_height=300.0)
+
+
+def air_data_figure(result) -> Figure | None:
+    """Airspeed, angle of attack and sideslip from the smoothed states (no wind), with the
+    measured air data corrected for their identified errors where the record has them."""
+    t = _smoothed(result, "time")
+    speed = _smoothed(result, "V")
+    slow = (speed < catalogue.AIRDATA_MIN_SPEED) if speed is not None else None
+    rows = []
+    for c in ("V", "alpha", "beta"):
+        v = _smoothed(result, c)
+        if t is None or v is None:
+            continue
+        unit, _ = display_factor(c)
+        if c != "V" and slow is not None:
+            v = np.where(slow, np.nan, v)  # the angles of the air velocity are undefined at rest
+        (recon,) = natural_angle(c, v)
+        items = []
+        corr = _smoothed(result, f"corrected.{c}")
+        if corr is not None and np.isfinite(corr).any():
+            (m,) = natural_angle(c, corr)
+            items.append(_measured_series(t, m, label="measured, corrected"))
+        items.append(Series(t, recon, color=COLORS["model"], width=1.1, label="reconstructed"))
+        rows.append([Panel(items, ylabel=_label(c, unit), title=catalogue.channel(c).label)])
+    if not rows:
+        return None
+    measured = any(isinstance(it, Series) and it.label == "measured, corrected" for r in rows for it in r[0].items)
+    legend = ([Series([], [], color=COLORS["measured"], label="measured, errors removed")] if measured else []) \
+        + [Series([], [], color=COLORS["model"], width=1.1, label="reconstructed")]
+    wind = "wind.north" in (result.smoothed.columns if result.smoothed is not None else ())
+    return Figure("air_data", rows, title="Air data reconstructed from the kinematics",
+                  caption="Airspeed, angle of attack and sideslip computed from the smoothed attitude and velocity "
+                          + ("with the estimated wind" if wind else "in still air (no wind is estimated)")
+                          + f", at the air-data boom; the angles are left out below {catalogue.AIRDATA_MIN_SPEED:g} m/s, "
+                          "where they are undefined. Where the record measures them, the measurements with their "
+                          "identified errors removed are drawn too.",
+                  legend=legend, row_height=92.0)
+
+
+def inputs_figure(result) -> Figure | None:
+    """Measured rates and specific forces against the smoothed, corrected ones (the inputs the
+    model was driven with), and measured - smoothed with the identified error."""
+    t = _smoothed(result, "time")
+    rec = result.problem.record.channels
+    rows = []
+    for c in catalogue.INPUTS:
+        sm = _smoothed(result, f"model.{c}")
+        corr = _smoothed(result, f"corrected.{c}")
+        if t is None or sm is None or c not in rec.columns:
+            continue
+        unit, f = display_factor(c)
+        meas = rec[c].to_numpy(dtype=float)
+        left = Panel([Series(t, meas * f, color=COLORS["light"], width=0.9, label="measured"),
+                      Series(t, sm * f, color=COLORS["model"], width=1.0, label="smoothed, corrected")],
+                     ylabel=_label(c, unit), title=catalogue.channel(c).label)
+        right = [HLine(0.0, color="#999", dash=None, width=0.6)]
+        if corr is not None:
+            right.append(Series(t, (meas - corr) * f, color=COLORS["black"], width=1.2, dash="5 3"))
+        right.append(Series(t, (meas - sm) * f, color=COLORS["residual"], width=0.8))
+        rows.append([left, Panel(right, ylabel=_label(c, unit), title="measured \u2212 smoothed" if not rows else "")])
+    if not rows:
+        return None
+    return Figure("inputs", rows, title="Inputs: measured and corrected rates and specific forces",
+                  caption="Left: the measured rates and specific forces and the inputs of the smoothed trajectory "
+                          "(identified errors removed, the process noise of Eq. 1 applied). Right: measured \u2212 "
+                          "smoothed, the input noise the smoother attributes to the sensors, and (dashed) the "
+                          "identified error, measured \u2212 corrected = b + (s \u2212 1) \u00b7 true.",
+                  legend=[Series([], [], color=COLORS["light"], label="measured"),
+                          Series([], [], color=COLORS["model"], label="smoothed, corrected"),
+                          Series([], [], color=COLORS["residual"], label="measured \u2212 smoothed"),
+                          Series([], [], color=COLORS["black"], dash="5 3", width=1.2, label="identified error")],
+                  row_height=80.0)
+
+
+def wind_figure(result) -> Figure | None:
+    """The estimated wind (``wind.north``, ``wind.east``, ``wind.down`` columns of ``smoothed``)."""
+    t = _smoothed(result, "time")
+    rows = []
+    for c, title in (("wind.north", "Wind from the south (north component)"),
+                     ("wind.east", "Wind from the west (east component)"),
+                     ("wind.down", "Wind, down component")):
+        v = _smoothed(result, c)
+        if t is None or v is None or not np.isfinite(v).any():
+            continue
+        rows.append([Panel([Series(t, v, color=COLORS["corrected"], width=1.1)], ylabel=f"{c} [m/s]", title=title)])
+    if not rows:
+        return None
+    return Figure("wind", rows, title="Estimated wind",
+                  caption="Components of the wind velocity estimated with the trajectory (velocity of the air mass "
+                          "over ground, m/s).", row_height=80.0)
 
 
 # ------------------------------------------------------------------------------------------
@@ -367,15 +551,18 @@ def overview_figure(result) -> Figure:
 
 
 def available_figures(result) -> list[str]:
-    """Names of the figures :func:`figure_png` can draw for this result, in report order."""
-    names = ["overview"] if result.problem.outputs else []
+    """Names of the figures of this result, in report order (``residuals:`` and ``overview``
+    last: the report does not show them)."""
+    names = [n for n in PATH_FIGURES if _builders_path[n](result) is not None]
     names += [f"initial:{k}" for k, _, _ in channel_groups(_integrated_channels(result))]
-    for k, _, _ in channel_groups(result.problem.outputs):
-        names += [f"after:{k}", f"residuals:{k}"]
-    if result.engine.cost_history:
+    names += [f"after:{k}" for k, _, _ in channel_groups(result.problem.outputs)]
+    if len(result.engine.cost_history):
         names.append("convergence")
     if onboard_bias_figure_available(result):
         names.append("onboard_biases")
+    names += [f"residuals:{k}" for k, _, _ in channel_groups(result.problem.outputs)]
+    if result.problem.outputs:
+        names.append("overview")
     return names
 
 
@@ -385,13 +572,20 @@ def onboard_bias_figure_available(result) -> bool:
     return ob is not None and "time" in ob.columns and any(c.endswith(".bias") for c in ob.columns)
 
 
+_builders_path = {"flight_path": flight_path_figure, "air_data": air_data_figure, "inputs": inputs_figure,
+                  "wind": wind_figure}
+
+
 def make_figure(result, which: str) -> Figure | None:
-    """The figure called ``which`` (see the module docstring)."""
+    """The description of the figure called ``which`` (see the module docstring); None when
+    the result has no data for it."""
     kind, _, group = which.partition(":")
     builders = {"initial": initial_check_figure, "after": after_identification_figure,
                 "residuals": residuals_figure}
     if kind in builders and group:
         return builders[kind](result, group)
+    if which in _builders_path:
+        return _builders_path[which](result)
     if which == "overview":
         return overview_figure(result)
     if which == "convergence":
@@ -401,16 +595,27 @@ def make_figure(result, which: str) -> Figure | None:
     raise KeyError(f"unknown figure {which!r}; known: {', '.join(available_figures(result))}")
 
 
+def _made(result, which: str) -> Figure:
+    fig = make_figure(result, which)
+    if fig is None:
+        raise ValueError(f"figure {which!r}: no data in this result")
+    return fig
+
+
+def figure_svg(result, which: str) -> str:
+    """The SVG document of one figure of the report."""
+    return svg.render(_made(result, which))
+
+
 def figure_png(result, which: str, dpi: int = DPI) -> bytes:
-    """PNG bytes of one figure of the report, e.g. ``figure_png(res, "initial:attitudes")``.
+    """PNG bytes of one figure, drawn with matplotlib, e.g. ``figure_png(res, "initial:attitudes")``.
 
     Raises KeyError for an unknown name or a group without channels, ValueError when the
     figure has no data (e.g. ``"onboard_biases"`` without onboard estimates).
     """
-    fig = make_figure(result, which)
-    if fig is None:
-        raise ValueError(f"figure {which!r}: no data in this result")
-    return fig_to_png(fig, dpi=dpi)
+    from smoothid.report.mplrender import png
+
+    return png(_made(result, which), dpi=dpi)
 
 
 def save_overview_png(result, path, dpi: int = DPI) -> Path:

@@ -1,25 +1,40 @@
-"""A consistency check as one self-contained HTML page (Sec. IV, Table 1, Figs. 2 to 6).
+"""A consistency check as a flight-test data report: one self-contained HTML page.
 
-:func:`render_report` lays out, in order: header (source, method, convergence, cost, work
-and timing, samples), warnings, the identified errors in the form of Table 1, the initial
-consistency check (Figs. 2, 3), the comparison after identification with residual plots
-(Figs. 4 to 6), residual statistics, convergence history, per-channel sample counts and the
-record's notes, the onboard estimator's biases (when logged) and the correlation matrix of
-the estimates. Figures are inline base64 PNG images, styles are inline; the page loads
-nothing from elsewhere. All text that comes from data is escaped with :func:`html.escape`.
+:func:`render_report` lays the report out like a flight-test data report:
+
+* **First page**: the verdict (consistent or not, converged or not) and the verdict per
+  output channel; the identified sensor errors (Table 1 of the paper), with the true values
+  when the flight is simulated; the datum offsets (barometric reference, terrain height) in
+  their own table, since they are not sensor errors; other estimated parameters (wind,
+  delays); every warning, including each caveat of the reader's notes; the run details
+  (software, command, input file and its SHA-256, method, convergence, noise levels and
+  configuration) and a sign-off block.
+* **Figures**, numbered and captioned: the reconstructed flight path (ground track coloured by
+  time, height), air data, measured against corrected inputs, wind when estimated, the
+  initial check (Figs. 2, 3), the check after identification with residuals (Figs. 4 to 6).
+* **Appendix**: residual statistics, convergence (figure and table), samples per channel and
+  the record's notes, the onboard estimator's biases (when logged), the correlation matrix.
+
+Figures are SVG (:mod:`smoothid.report.svg`), embedded as ``data:`` images; styles are
+inline; the page loads nothing from elsewhere and has no script. Print CSS keeps headings
+with what follows them and figures whole. All text from data is escaped.
 """
 
 from __future__ import annotations
 
 import base64
+import hashlib
 import html
 import math
+import platform
 from datetime import datetime, timezone
+from pathlib import Path
 
 import numpy as np
 
 from smoothid import channels as catalogue
 from smoothid.report import figures as F
+from smoothid.report import svg
 
 __all__ = [
     "render_report",
@@ -27,28 +42,54 @@ __all__ = [
     "channel_description",
     "format_estimate",
     "format_number",
+    "format_sig",
+    "parameter_groups",
     "CORRELATION_HIGHLIGHT",
 ]
 
 #: Correlations of the estimates with a larger magnitude are highlighted.
 CORRELATION_HIGHLIGHT = 0.95
 
-_KINDS = {"bias": "bias", "scale": "scale factor"}
+_KINDS = {"bias": "bias", "scale": "scale factor", "delay": "time delay", "wind": "wind"}
 _NOMINAL = {"bias": 0.0, "scale": 1.0}
+_MINUS = "\u2212"
 
 _CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:1.5em auto;
-max-width:1100px;color:#222;line-height:1.4;padding:0 1em}
-h1{font-size:1.6em;margin-bottom:.2em}h2{border-bottom:2px solid #ccc;padding-bottom:.15em;margin-top:1.8em}
-table{border-collapse:collapse;margin:.6em 0;font-size:.92em}
-th,td{border:1px solid #ccc;padding:.25em .6em;text-align:right}
-th{background:#f0f0f0}td.l,th.l{text-align:left}
-.warn{background:#fff3cd;border:2px solid #d39e00;padding:.6em 1em;border-radius:4px}
-.warn li{margin:.2em 0}.ok{background:#e8f5e9;border:1px solid #7cb342;padding:.5em 1em;border-radius:4px}
-.bad{color:#b00020;font-weight:bold}.good{color:#2e7d32;font-weight:bold}
-td.hi{background:#f8d7da;font-weight:bold}td.diag{color:#888}
-img{max-width:100%;height:auto;display:block;margin:.5em 0}
-.note{color:#555;font-size:.9em}code{background:#f4f4f4;padding:0 .2em}
+:root{--ink:#1d1d1d;--muted:#5a5a5a;--rule:#c9c9c9;--ok:#1e6b2e;--bad:#a3141c}
+body{font-family:"DejaVu Sans",Helvetica,Arial,sans-serif;margin:1.2em auto;max-width:980px;color:var(--ink);
+line-height:1.35;padding:0 1em;font-size:14px}
+header.title{border-bottom:3px solid var(--ink);padding-bottom:.4em;margin-bottom:.8em}
+.kicker{font-size:.8em;letter-spacing:.08em;text-transform:uppercase;color:var(--muted)}
+h1{font-size:1.5em;margin:.15em 0 .1em;word-break:break-all}
+h2{font-size:1.12em;border-bottom:1px solid var(--rule);padding-bottom:.1em;margin:1.2em 0 .4em}
+h3{font-size:1em;margin:.9em 0 .3em}
+.meta{color:var(--muted);font-size:.86em}
+table{border-collapse:collapse;margin:.35em 0;font-size:.88em}
+th,td{border:1px solid var(--rule);padding:.14em .45em;text-align:right;vertical-align:top}
+th{background:#f1f1f1;font-weight:600}td.l,th.l{text-align:left}
+td{font-variant-numeric:tabular-nums}table.tl td:last-child,table.tl th:last-child{text-align:left}
+.banner{border:2px solid;padding:.45em .8em;border-radius:3px;margin:.5em 0;font-size:1.02em}
+.banner.ok{border-color:var(--ok);background:#eef7ef}.banner.bad{border-color:var(--bad);background:#fbeeee}
+.banner b{font-size:1.08em}
+.warn{background:#fff6d6;border:2px solid #c99400;padding:.35em .9em;border-radius:3px}
+.warn ol{margin:.3em 0;padding-left:1.6em}.warn li{margin:.12em 0}
+.ok{background:#eef7ef;border:1px solid #7cb342;padding:.4em .9em;border-radius:3px}
+.bad{color:var(--bad);font-weight:bold}.good{color:var(--ok);font-weight:bold}
+td.hi{background:#f8d7da;font-weight:bold}td.diag{color:#999}
+figure{margin:.8em 0 1.1em;break-inside:avoid;page-break-inside:avoid}
+figure img{width:100%;height:auto;display:block}
+figcaption{font-size:.88em;color:var(--ink);margin:.2em 0 .3em}
+.note{color:var(--muted);font-size:.86em}code,pre{background:#f5f5f5;font-size:.85em}
+pre{padding:.4em .6em;white-space:pre-wrap;margin:.3em 0}
+.cols{display:flex;gap:1.2em;flex-wrap:wrap;align-items:flex-start}.cols>div{flex:1 1 300px}
+.signoff{display:flex;gap:1.5em;margin-top:1.2em}.signoff div{flex:1;border-top:1px solid var(--ink);
+padding-top:.2em;font-size:.85em;color:var(--muted)}
+.keep{break-inside:avoid;page-break-inside:avoid}
+nav{font-size:.85em;color:var(--muted);margin:.3em 0}
+@page{size:A4;margin:13mm 12mm 14mm}
+@media print{body{max-width:none;margin:0;padding:0;font-size:10.5px}nav{display:none}
+.newpage{break-before:page;page-break-before:always}h2,h3{break-after:avoid;page-break-after:avoid}
+tr{break-inside:avoid}thead{display:table-header-group}.banner,.warn{break-inside:avoid}}
 """
 
 
@@ -60,6 +101,14 @@ def _e(text) -> str:
     return html.escape(str(text), quote=True)
 
 
+def _clean(s: str) -> str:
+    """No negative zero: ``-0.000`` reads as a sign that is not there."""
+    t = s.lstrip("-")
+    if s.startswith("-") and t.replace("0", "").replace(".", "") == "":
+        return t
+    return s
+
+
 def channel_description(channel: str) -> str:
     """Human description in the style of Table 1, e.g. ``"Roll rate p"``, ``"Radar radar1 range"``."""
     try:
@@ -68,33 +117,59 @@ def channel_description(channel: str) -> str:
         return channel
 
 
-def _unit(channel: str) -> str:
+def _finite(x) -> float | None:
     try:
-        return F.display_factor(channel)[0]
-    except (ValueError, KeyError):
-        return ""
+        xf = float(x)
+    except (TypeError, ValueError):
+        return None
+    return xf if math.isfinite(xf) else None
 
 
 def format_number(x, digits: int = 4) -> str:
     """A number with ``digits`` significant digits; ``"n/a"`` for NaN or None."""
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+    xf = _finite(x)
+    if xf is None:
+        return "n/a" if x is None or isinstance(x, (float, int, np.floating)) else _e(x)
+    return _clean(f"{xf:.{digits}g}")
+
+
+def format_sig(x, digits: int = 3) -> str:
+    """``digits`` significant digits in positional notation (one format for a column of
+    mixed magnitudes): ``0.0582``, ``2.92``, ``12987``; scientific below 1e-4 and from 1e7."""
+    xf = _finite(x)
+    if xf is None:
         return "n/a"
-    try:
-        xf = float(x)
-    except (TypeError, ValueError):
-        return _e(x)
-    if not math.isfinite(xf):
-        return "n/a"
-    return f"{xf:.{digits}g}"
+    if xf == 0.0:
+        return "0"
+    mag = math.floor(math.log10(abs(xf)))
+    if mag < -4 or mag >= 7:
+        return _clean(f"{xf:.{digits - 1}e}")
+    decimals = max(0, digits - 1 - mag)
+    return _clean(f"{xf:.{decimals}f}")
+
+
+def _row_decimals(ref, digits: int = 3) -> int:
+    """Decimals that show ``ref`` with ``digits`` significant digits (at least 0, at most 9):
+    the numbers of one row share them, so a column never mixes notations."""
+    rf = _finite(ref)
+    if rf is None or rf == 0.0:
+        return 3
+    return int(min(9, max(0, digits - 1 - math.floor(math.log10(abs(rf))))))
 
 
 def _fixed(x, decimals: int) -> str:
     """A number with a fixed number of decimals; ``"n/a"`` when not finite."""
-    try:
-        xf = float(x)
-    except (TypeError, ValueError):
+    xf = _finite(x)
+    return "n/a" if xf is None else _clean(f"{xf:.{decimals}f}")
+
+
+def _pvalue(p) -> str:
+    pf = _finite(p)
+    if pf is None:
         return "n/a"
-    return f"{xf:.{decimals}f}" if math.isfinite(xf) else "n/a"
+    if pf < 1e-300:
+        return "< 1e-300"
+    return f"{pf:.2f}" if pf >= 0.01 else f"{pf:.1e}"
 
 
 def _decimals(stderr: float) -> int | None:
@@ -115,78 +190,233 @@ def format_estimate(value: float, stderr: float) -> tuple[str, str]:
     ``("1.01758", "0.00022")``, ``(0.01793, 0.000647)`` gives ``("0.0179", "0.0006")``.
     Without a usable standard error the value has 6 significant digits and the error "n/a".
     """
-    d = _decimals(float(stderr))
+    d = _decimals(float(stderr)) if _finite(stderr) is not None else None
     if d is None:
-        return format_number(value, 6), ("n/a" if not math.isfinite(float(stderr)) else format_number(stderr, 2))
+        return format_number(value, 6), ("n/a" if _finite(stderr) is None else format_number(stderr, 2))
     d = min(d, 12)
-    return f"{float(value):.{d}f}", f"{float(stderr):.{d}f}"
+    return _clean(f"{float(value):.{d}f}"), f"{float(stderr):.{d}f}"
 
 
-def _table(header: list[str], rows: list[list[str]], left: int = 1, raw: bool = False) -> str:
-    """An HTML table; the first ``left`` columns are left aligned. Cells are escaped unless raw."""
-    def cell(tag, i, v):
-        cls = ' class="l"' if i < left else ""
-        return f"<{tag}{cls}>{v if raw else _e(v)}</{tag}>"
-
-    head = "".join(cell("th", i, h) for i, h in enumerate(header))
-    body = "\n".join("<tr>" + "".join(cell("td", i, v) for i, v in enumerate(r)) + "</tr>" for r in rows)
-    return f"<table>\n<tr>{head}</tr>\n{body}\n</table>"
+def _cell(tag: str, i: int, v, left: int, raw: bool, text=()) -> str:
+    cls = ' class="l"' if i < left or i in text else ""
+    return f"<{tag}{cls}>{v if raw else _e(v)}</{tag}>"
 
 
-def _img(png: bytes, alt: str) -> str:
-    data = base64.b64encode(png).decode("ascii")
-    return f'<img alt="{_e(alt)}" src="data:image/png;base64,{data}">'
+def _table(header: list[str], rows: list[list[str]], left: int = 1, raw: bool = False, text=(),
+           cls: str | None = None) -> str:
+    """An HTML table; the first ``left`` columns and the columns in ``text`` are left aligned
+    (words), the others right aligned (numbers). Cells are escaped unless raw."""
+    head = "".join(_cell("th", i, h, left, False, text) for i, h in enumerate(header))
+    body = "\n".join("<tr>" + "".join(_cell("td", i, v, left, raw, text) for i, v in enumerate(r)) + "</tr>"
+                     for r in rows)
+    c = f' class="{cls}"' if cls else ""
+    return f"<table{c}>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table>"
 
 
-def _figure(result, which: str, alt: str, dpi: int) -> str:
-    """An inline image of a figure, or a note when it cannot be drawn."""
-    try:
-        return _img(F.figure_png(result, which, dpi=dpi), alt)
-    except (KeyError, ValueError, IndexError) as exc:
-        return f'<p class="note">figure {_e(which)} not available: {_e(exc)}</p>'
-
-
-# ------------------------------------------------------------------------------------------
-# Sections
-
-
-def _header(result) -> str:
-    """Sec. 1: what was checked, how, and whether the identification converged."""
-    e, rec = result.engine, result.problem.record
-    t = np.asarray(rec.time, dtype=float)
-    span = f"{t[0]:.3f} s to {t[-1]:.3f} s ({t[-1] - t[0]:.3f} s)" if t.size else "no samples"
-    rate = f", {1.0 / np.median(np.diff(t)):.4g} Hz" if t.size > 1 else ""
-    status = ('<span class="good">converged</span>' if e.converged
-              else '<span class="bad">NOT converged</span>')
-    rows = [
-        ("Source", _e(rec.source)),
-        ("Method", _e(getattr(result, "method", "smoothing"))),
-        ("Status", f"{status}: {_e(e.message)}"),
-        ("Cost J", _e(format_number(e.cost, 8))),
-        ("Iterations", _e(e.iterations)),
-        ("Smoothings", _e(e.smoothings)),
-        ("Smoother iterations", _e(e.smoother_iterations)),
-        ("Gradient norm (scaled)", _e(format_number(e.gradient_norm, 3))),
-        ("Noise relaxations", _e(getattr(result, "relaxations", 0))),
-        ("Compile time", _e(f"{e.compile_time:.2f} s")),
-        ("Run time", _e(f"{e.run_time:.2f} s")),
-        ("Samples", _e(f"{len(t)}{rate}")),
-        ("Time span", _e(span)),
-        ("Outputs", _e(", ".join(result.problem.outputs))),
-    ]
+def _kv_table(rows: list[tuple[str, str]]) -> str:
     body = "\n".join(f'<tr><th class="l">{k}</th><td class="l">{v}</td></tr>' for k, v in rows)
     return f"<table>\n{body}\n</table>"
 
 
-def _warnings(result) -> str:
-    """Sec. 2: non-convergence and identifiability warnings, prominently."""
-    items = list(result.warnings)
-    if not result.engine.converged and not any("converge" in w for w in items):
-        items.insert(0, f"the identification did not converge: {result.engine.message}")
-    if not items:
-        return '<div class="ok">Warnings: none.</div>'
-    lis = "\n".join(f"<li>{_e(w)}</li>" for w in items)
-    return f'<div class="warn"><strong>Warnings ({len(items)})</strong>\n<ul>\n{lis}\n</ul></div>'
+# ------------------------------------------------------------------------------------------
+# Figures
+
+
+class _Figures:
+    """Numbers figures in document order and embeds them as SVG images."""
+
+    def __init__(self, result):
+        self.result = result
+        self.count = 0
+        self.listed: list[tuple[int, str]] = []
+
+    def block(self, name: str, alt: str | None = None) -> str:
+        try:
+            fig = F.make_figure(self.result, name)
+        except (KeyError, ValueError, IndexError) as exc:
+            return f'<p class="note">figure {_e(name)} not available: {_e(exc)}</p>'
+        if fig is None:
+            return ""
+        self.count += 1
+        n = self.count
+        self.listed.append((n, fig.title))
+        data = base64.b64encode(svg.render(fig).encode("utf-8")).decode("ascii")
+        alt = alt or name.replace(":", " ").replace("_", " ")
+        caption = f"<b>Figure {n}.</b> {_e(fig.title)}." + (f" {_e(fig.caption)}" if fig.caption else "")
+        return (f'<figure id="figure-{n}"><figcaption>{caption}</figcaption>'
+                f'<img alt="{_e(alt)}" src="data:image/svg+xml;base64,{data}"></figure>')
+
+
+# ------------------------------------------------------------------------------------------
+# Parameters
+
+
+def _kind(name: str, kind) -> str:
+    if name.startswith("wind."):
+        return "wind"
+    if name.endswith(".delay"):
+        return "delay"
+    return str(kind)
+
+
+def parameter_groups(result) -> dict[str, list]:
+    """Rows of ``result.parameters`` split into ``"sensor"`` errors (bias and scale factor of a
+    catalogue channel), ``"datum"`` offsets (bias of a datum channel) and ``"other"``
+    (wind, delays, anything else), each in table order."""
+    groups: dict[str, list] = {"sensor": [], "datum": [], "other": []}
+    p = result.parameters
+    if p is None or not len(p):
+        return groups
+    for r in p.itertuples(index=False):
+        kind = _kind(r.name, getattr(r, "kind", ""))
+        try:
+            ch = catalogue.channel(str(getattr(r, "channel", r.name.rsplit(".", 1)[0])))
+        except ValueError:
+            ch = None
+        if ch is not None and kind == "bias" and ch.datum:
+            groups["datum"].append(r)
+        elif ch is not None and kind in ("bias", "scale"):
+            groups["sensor"].append(r)
+        else:
+            groups["other"].append(r)
+    return groups
+
+
+def _identifiable(r) -> bool:
+    flag = getattr(r, "identifiable", True)
+    if flag is None or (isinstance(flag, float) and math.isnan(flag)):
+        flag = True
+    return bool(flag) and _finite(getattr(r, "stderr", None)) is not None
+
+
+def _display(r) -> tuple[float, float | None, str, float]:
+    """(display value, display stderr or None, display unit, factor SI -> display) of a row."""
+    value = _finite(getattr(r, "display_value", None))
+    unit = getattr(r, "display_unit", None) or getattr(r, "unit", "") or ""
+    if value is None:
+        value, factor = float(r.value), 1.0
+    else:
+        factor = value / float(r.value) if float(r.value) else 1.0
+        if not float(r.value):
+            try:
+                factor = catalogue.channel(r.channel).display_factor if r.kind == "bias" else 1.0
+            except (ValueError, AttributeError):
+                factor = 1.0
+    err = _finite(getattr(r, "display_stderr", None))
+    if err is None and _finite(getattr(r, "stderr", None)) is not None:
+        err = float(r.stderr) * factor
+    if r.kind == "scale" or unit == "1":
+        unit = "-"
+    return value, err, unit, factor
+
+
+def _truth_value(result, r) -> float | None:
+    truth = getattr(result, "truth", None)
+    if truth is None:
+        return None
+    if r.name in truth:
+        return float(truth[r.name])
+    kind = _kind(r.name, getattr(r, "kind", ""))
+    return _NOMINAL.get(kind)  # the simulator leaves nominal errors out of truth.json
+
+
+def _estimate_cells(result, r, truth_col: bool) -> tuple[list[str], str]:
+    """Cells value +- s.e., unit, [true], z-ratio; and the row's z text."""
+    value, err, unit, factor = _display(r)
+    if not _identifiable(r):
+        cells = [f"{format_number(value, 6)} (not identifiable)", unit]
+        if truth_col:
+            t = _truth_value(result, r)
+            cells.append(format_number(t * factor, 6) if t is not None else "n/a")
+        return cells + ["\u2014"], ""
+    v, s = format_estimate(value, err if err is not None else math.nan)
+    cells = [f"{v} \u00b1 {s}", unit]
+    stderr = float(r.stderr)
+    if truth_col:
+        t = _truth_value(result, r)
+        if t is None:
+            cells += ["n/a", "n/a"]
+        else:
+            d = _decimals(err) if err else None
+            cells.append(_clean(f"{t * factor:.{min(d, 12)}f}") if d is not None else format_number(t * factor, 6))
+            cells.append(_fixed((float(r.value) - t) / stderr, 1))
+    else:
+        nominal = _NOMINAL.get(_kind(r.name, r.kind), 0.0)
+        cells.append(_fixed((float(r.value) - nominal) / stderr, 1))
+    return cells, ""
+
+
+def _sensor_table(result, rows) -> str:
+    truth_col = getattr(result, "truth", None) is not None
+    out = []
+    for r in rows:
+        cells, _ = _estimate_cells(result, r, truth_col)
+        out.append([channel_description(r.channel), _KINDS.get(r.kind, r.kind), r.name] + cells)
+    header = ["Channel description", "Kind", "Parameter", "Value \u00b1 std. error", "Unit"]
+    header += ["True value", "(value \u2212 true) / std. error"] if truth_col else \
+        ["(value \u2212 nominal) / std. error"]
+    note = ("Eq. (12): measured = s \u00b7 true + b + noise. Biases in display units (deg/s, deg, g, m, m/s); "
+            "scale factors dimensionless. Values are rounded to their standard error. ")
+    if truth_col:
+        src = getattr(result, "truth_source", None)
+        note += (f"True values of the simulated flight{' from ' + str(src) if src else ''}; the last column "
+                 "should lie within \u00b12 for about 95 % of the parameters.")
+    else:
+        note += ("The last column says how many standard errors an estimate lies from its nominal value "
+                 "(0 for a bias, 1 for a scale factor): large values mean the error is significant.")
+    return _table(header, out, left=3) + f'<p class="note">{_e(note)}</p>'
+
+
+def _datum_table(result, rows) -> str:
+    truth_col = getattr(result, "truth", None) is not None
+    out = []
+    for r in rows:
+        value, err, unit, factor = _display(r)
+        v, s = format_estimate(value, err if err is not None else math.nan)
+        meaning = catalogue.channel(r.channel).datum_meaning or "reference of the channel"
+        cells = [channel_description(r.channel), r.name, f"{v} \u00b1 {s}", unit, meaning]
+        if truth_col:
+            t = _truth_value(result, r)
+            cells.append(format_number(t * factor, 6) if t is not None else "n/a")
+        out.append(cells)
+    header = ["Channel", "Parameter", "Value \u00b1 std. error", "Unit", "Meaning"] + (["True value"] if truth_col else [])
+    return (_table(header, out, left=2, text=(3, 4)) + '<p class="note">A datum channel measures against an arbitrary reference: '
+            "its bias is that reference, estimated with the other errors but not a sensor error, so it is not "
+            "compared with zero.</p>")
+
+
+def _other_table(result, rows) -> str:
+    truth_col = getattr(result, "truth", None) is not None
+    out = []
+    for r in rows:
+        kind = _kind(r.name, getattr(r, "kind", ""))
+        cells, _ = _estimate_cells(result, r, truth_col)
+        out.append([r.name, _KINDS.get(kind, kind)] + cells)
+    header = ["Parameter", "Kind", "Value \u00b1 std. error", "Unit"]
+    header += ["True value", "(value \u2212 true) / std. error"] if truth_col else \
+        ["(value \u2212 nominal) / std. error"]
+    return _table(header, out, left=2)
+
+
+# ------------------------------------------------------------------------------------------
+# First page
+
+
+def _verdict_banner(result) -> str:
+    e = result.engine
+    v = getattr(result, "consistency", None)
+    if not e.converged:
+        return ('<div class="banner bad"><b>NOT CONVERGED.</b> The identification stopped before its convergence '
+                f"tests were met ({_e(e.message)}): the numbers below are not final.</div>")
+    if v is None or not len(v):
+        return '<div class="banner bad"><b>NO VERDICT.</b> No output channel could be judged.</div>'
+    bad = [r.channel for r in v.itertuples() if not r.consistent]
+    n = len(v)
+    if not bad:
+        return (f'<div class="banner ok"><b>CONSISTENT.</b> All {n} output channels are explained by the kinematics '
+                "of a rigid aircraft, to within their noise, once the identified errors are removed.</div>")
+    return (f'<div class="banner bad"><b>NOT CONSISTENT.</b> {len(bad)} of {n} output channels are not explained by '
+            f"the kinematics to within their noise: {_e(', '.join(bad))}. See the causes below.</div>")
 
 
 def _verdict(result) -> str:
@@ -196,96 +426,226 @@ def _verdict(result) -> str:
         return "<p>No verdict.</p>"
     rows = []
     for r in v.itertuples():
+        cause = getattr(r, "cause", None)
         word = ('<span class="good">consistent</span>' if r.consistent
-                else '<span class="bad">inconsistent</span>' + (f": {_e(r.cause)}" if isinstance(r.cause, str) else ""))
-        rows.append([_e(channel_description(r.channel)), _e(r.display_unit), _e(format_number(r.display_rms)),
-                     _e(format_number(r.display_noise_floor)), _e(_fixed(r.ratio, 2)), _e(format_number(r.whiteness_p, 2)),
+                else '<span class="bad">inconsistent</span>' + (f": {_e(cause)}" if isinstance(cause, str) else ""))
+        d = _row_decimals(r.display_noise_floor)
+        rows.append([_e(channel_description(r.channel)), _e(r.display_unit), _e(_fixed(r.display_rms, d)),
+                     _e(_fixed(r.display_noise_floor, d)), _e(_fixed(r.ratio, 2)), _e(_pvalue(r.whiteness_p)),
                      word, _e(r.detail)])
     return (_table(["Channel", "Unit", "Residual RMS", "Noise floor", "Ratio", "Whiteness p", "Verdict", "Why"],
-                   rows, left=2, raw=True)
+                   rows, left=2, raw=True, text=(6, 7))
             + '<p class="note">Noise floor: the channel\'s white-noise level from its high-frequency content alone '
             "(third differences), independent of the model. A channel is consistent when its residual RMS is at most "
-            "1.5 times the floor and its residual passes a Ljung-Box whiteness test (20 lags, false-alarm rate 0.1 %).</p>")
+            "1.5 times the floor and its residual passes a Ljung-Box whiteness test (20 lags, false-alarm rate "
+            "0.1 %).</p>")
 
 
 def _parameters(result) -> str:
-    """Sec. 3: the identified errors laid out like Table 1, in display units."""
-    p = result.parameters
-    if p is None or not len(p):
-        return "<p>No parameters were estimated.</p>"
+    groups = parameter_groups(result)
+    if not groups["sensor"]:
+        return "<p>No sensor errors were estimated.</p>"
+    return _sensor_table(result, groups["sensor"])
+
+
+def report_warnings(result) -> list[str]:
+    """Everything the report lists as a warning: the result's warnings, non-convergence, and
+    every caveat of the record's notes (also when the result was assembled by hand)."""
+    from smoothid.io.record import caveats
+
+    items = list(result.warnings)
+    if not result.engine.converged and not any("converge" in w for w in items):
+        items.insert(0, f"the identification did not converge: {result.engine.message}")
+    items += [c for c in caveats(result.problem.record.notes) if c not in items]
+    return items
+
+
+def _warnings(result) -> str:
+    """Non-convergence, data caveats, identifiability and inconsistency, prominently."""
+    items = report_warnings(result)
+    if not items:
+        return '<div class="ok">Warnings: none.</div>'
+    lis = "\n".join(f"<li>{_e(w)}</li>" for w in items)
+    return f'<div class="warn"><strong>Warnings ({len(items)})</strong>\n<ol>\n{lis}\n</ol></div>'
+
+
+def _digest(source: str) -> str | None:
+    p = Path(source)
+    try:
+        if not p.is_file():
+            return None
+        h = hashlib.sha256()
+        with open(p, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+        return h.hexdigest()
+    except OSError:
+        return None
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    return repr(v)
+
+
+def _config_text(result) -> str:
+    """The effective configuration as TOML (defaults left out), with the parameters estimated."""
+    cfg = result.problem.config
+    try:
+        data = cfg.model_dump(by_alias=True, exclude_defaults=True, mode="json")
+    except Exception:  # noqa: BLE001 - a configuration type we do not know: show nothing rather than fail
+        data = {}
+    data["estimate"] = {"parameters": list(result.problem.estimate)}
+    lines = []
+    for section, body in data.items():
+        if not isinstance(body, dict) or not body:
+            continue
+        nested = {k: v for k, v in body.items() if isinstance(v, dict) and section in ("radars",)}
+        flat = {k: v for k, v in body.items() if k not in nested}
+        if flat:
+            lines.append(f"[{section}]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in flat.items()]
+        for k, v in nested.items():
+            lines.append(f"[{section}.{k}]")
+            lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
+    return "\n".join(lines)
+
+
+def _noise_table(result) -> str:
     rows = []
-    for r in p.itertuples():
-        value, err = format_estimate(r.display_value, r.display_stderr)
-        nominal = _NOMINAL.get(r.kind, 0.0)
-        ratio = (r.value - nominal) / r.stderr if r.stderr and math.isfinite(r.stderr) and r.stderr > 0 else math.nan
-        unit = "-" if r.kind == "scale" else r.display_unit
-        rows.append([channel_description(r.channel), _KINDS.get(r.kind, r.kind), r.name,
-                     f"{value} \u00b1 {err}", unit, _fixed(ratio, 1)])
-    table = _table(["Channel description", "Kind", "Parameter", "Value \u00b1 std. error", "Unit",
-                    "(value \u2212 nominal) / std. error"], rows, left=3)
-    return (table + '<p class="note">Eq. (12): measured = s \u00b7 true + b + noise. Biases in display '
-            "units (deg/s, deg, g, m, m/s); scale factors dimensionless. The ratio measures how "
-            "many standard errors an estimate lies from its nominal value (0 for a bias, 1 for a "
-            "scale factor).</p>")
+    levels = result.problem.levels
+    words = {"config": "configuration", "estimated": "estimated from the data (third differences)",
+             "residuals": "residual RMS (noise relaxation)"}
+    for c, lv in levels.items():
+        try:
+            ch = catalogue.channel(c)
+            f, unit = ch.display_factor, ch.display_unit
+        except ValueError:
+            f, unit = 1.0, ""
+        rows.append([c, format_sig(lv.sigma * f, 3), unit, words.get(lv.source, lv.source)])
+    return _table(["Channel", "1\u03c3 per sample", "Unit", "Source"], rows, left=1, text=(2, 3))
 
 
-def _initial_check(result, dpi: int) -> str:
-    """Sec. 4: Figs. 2 and 3, the record integrated with nominal parameters."""
-    names = [n for n in F.available_figures(result) if n.startswith("initial:")]
-    if not names:
-        return "<p>No output channel could be compared with the integrated record.</p>"
-    intro = ('<p class="note">Measured outputs against Eqs. (16) to (18) integrated from the measured '
-             "rates and specific forces with nominal parameters (no bias, unit scale factors), "
-             "from the starting-point guess of the initial state.</p>")
-    return intro + "\n".join(_figure(result, n, f"initial check {n[8:]}", dpi) for n in names)
+def _run_details(result) -> str:
+    import smoothid
+
+    e, rec = result.engine, result.problem.record
+    t = np.asarray(rec.time, dtype=float)
+    span = f"{t[0]:.3f} s to {t[-1]:.3f} s ({t[-1] - t[0]:.3f} s)" if t.size else "no samples"
+    rate = f", {1.0 / np.median(np.diff(t)):.4g} Hz" if t.size > 1 else ""
+    status = ('<span class="good">converged</span>' if e.converged else '<span class="bad">NOT converged</span>')
+    try:
+        import jax
+
+        jax_version = jax.__version__
+    except Exception:  # noqa: BLE001
+        jax_version = "?"
+    software = (f"smoothid {smoothid.__version__} (Python {platform.python_version()}, JAX {jax_version}, "
+                f"NumPy {np.__version__})")
+    command = getattr(result, "command", None) or "Python API: smoothid.check(...)"
+    digest = _digest(str(rec.source))
+    strategy = getattr(getattr(result, "options", None), "strategy", None)
+    method = getattr(result, "method", "smoothing") + (f" ({e.method})" if e.method else "")
+    run = [
+        ("Software", _e(software)),
+        ("Command", f"<code>{_e(command)}</code>"),
+        ("Method", _e(method) + (f", strategy {_e(strategy)}" if strategy else "")),
+        ("Status", f"{status}: {_e(e.message)}"),
+        ("Cost J", _e(format_number(e.cost, 8))),
+        ("Iterations", _e(e.iterations)),
+        ("Smoothings", _e(e.smoothings)),
+        ("Smoother iterations", _e(e.smoother_iterations)),
+        ("Noise relaxations", _e(getattr(result, "relaxations", 0))),
+        ("Gradient norm (scaled)", _e(format_number(e.gradient_norm, 3))),
+        ("Compile / run time", _e(f"{e.compile_time:.2f} s / {e.run_time:.2f} s")),
+    ]
+    data = [
+        ("Source", _e(rec.source)),
+        ("SHA-256", f"<code>{_e(digest)}</code>" if digest else "n/a (not a file)"),
+        ("Configuration", _e(result.problem.config.source)),
+        ("Samples", _e(f"{len(t)}{rate}")),
+        ("Time span", _e(span)),
+        ("Outputs", _e(", ".join(result.problem.outputs))),
+        ("Estimated", _e(", ".join(result.problem.estimate))),
+    ]
+    if getattr(result, "truth", None) is not None:
+        data.append(("True values", _e(getattr(result, "truth_source", None) or "given (simulated flight)")))
+    cfg = _config_text(result)
+    return (f'<div class="cols"><div>{_kv_table(run)}</div><div>{_kv_table(data)}</div></div>'
+            '<div class="cols"><div><h3>Noise levels used</h3>' + _noise_table(result) + "</div>"
+            + '<div><h3>Configuration (effective, defaults left out)</h3>'
+            + f"<pre>{_e(cfg) or 'defaults'}</pre></div></div>")
 
 
-def _after(result, dpi: int) -> str:
-    """Sec. 5: Figs. 4 to 6, measured against model outputs after identification, with residuals."""
-    keys = [k for k, _, _ in F.channel_groups(result.problem.outputs)]
-    if not keys:
-        return "<p>No output channels.</p>"
-    parts = ['<p class="note">Model outputs include the identified output errors (E h + b, '
-             "measured space). Right: residuals, measured \u2212 model, wrapped for angles; dotted "
-             "lines at \u00b1 the assumed noise standard deviation.</p>"]
-    for k in keys:
-        parts.append(_figure(result, f"after:{k}", f"after identification {k}", dpi))
-    return "\n".join(parts)
+# ------------------------------------------------------------------------------------------
+# Figure sections and appendix
+
+
+def _figures_section(result, figs: _Figures) -> str:
+    outputs = result.problem.outputs
+    parts = []
+    for name in F.PATH_FIGURES:
+        parts.append(figs.block(name))
+    for k, _, _ in F.channel_groups(F._integrated_channels(result)):
+        parts.append(figs.block(f"initial:{k}", f"initial check {k}"))
+    for k, _, _ in F.channel_groups(outputs):
+        parts.append(figs.block(f"after:{k}", f"after identification {k}"))
+    return "\n".join(p for p in parts if p)
 
 
 def _residual_stats(result) -> str:
-    """Sec. 6: residual statistics per output channel, in display units."""
+    """Residual statistics per output channel, in display units."""
     rs = result.residual_stats
     if rs is None or not len(rs):
         return "<p>No residual statistics.</p>"
     rows = []
     for r in rs.itertuples():
-        rows.append([channel_description(r.channel), r.unit, str(r.samples), format_number(r.mean),
-                     format_number(r.std), format_number(r.rms), format_number(r.assumed_sigma),
+        d = _row_decimals(r.assumed_sigma)
+        rows.append([channel_description(r.channel), r.unit, str(r.samples), _fixed(r.mean, d),
+                     _fixed(r.std, d), _fixed(r.rms, d), _fixed(r.assumed_sigma, d),
                      r.noise_source, _fixed(r.ratio, 3)])
-    return _table(["Channel", "Unit", "Samples", "Mean", "Std. dev.", "RMS", "Assumed \u03c3",
-                   "\u03c3 source", "RMS / \u03c3"], rows, left=2)
+    return (_table(["Channel", "Unit", "Samples", "Mean", "Std. dev.", "RMS", "Assumed \u03c3",
+                    "\u03c3 source", "RMS / \u03c3"], rows, left=2)
+            + '<p class="note">Residual = measured \u2212 model after identification, in display units; each row '
+            "has the decimals of its assumed \u03c3 to three significant digits.</p>")
 
 
-def _convergence(result, dpi: int) -> str:
-    """Sec. 7: cost against quasi-Newton iteration (Appendix B loop)."""
+def _convergence(result, figs: _Figures) -> str:
     cost = list(result.engine.cost_history)
     if not cost:
         return "<p>No cost history.</p>"
-    final = cost[-1]
-    rows = [[str(i), format_number(c, 10), format_number(c - final, 3)] for i, c in enumerate(cost)]
-    return (_figure(result, "convergence", "convergence history", dpi)
-            + _table(["Iteration", "Cost J", "J \u2212 J_final"], rows, left=0))
+    starts = [0] + [int(s) for s in getattr(result.engine, "history_starts", ()) if 0 < int(s) < len(cost)]
+    ends = starts[1:] + [len(cost)]
+    rows = []
+    for k, (a, b) in enumerate(zip(starts, ends)):
+        final = cost[b - 1]
+        label = "1" if k == 0 else f"{k + 1} (after noise relaxation)"
+        for i in range(a, b):
+            rows.append([str(i), label, f"{cost[i]:.3f}", f"{cost[i] - final:.2e}"])
+    return (figs.block("convergence", "convergence history")
+            + _table(["Iteration", "Pass", "Cost J", "J \u2212 J_final of the pass"], rows, left=0))
 
 
 def _counts(result) -> str:
-    """Sec. 8: samples used and dropped per channel, and what the reader decided."""
+    """Samples used and dropped per channel, and what the reader decided."""
+    from smoothid.io.record import Caveat
+
     rec = result.problem.record
     rows = [[c, str(v.get("used", "")), str(v.get("dropped", "")), v.get("reason", "") or ""]
             for c, v in rec.counts.items()]
-    table = _table(["Channel", "Used", "Dropped", "Reason"], rows, left=1) if rows else "<p>No counts.</p>"
-    notes = ("<ul>\n" + "\n".join(f"<li>{_e(n)}</li>" for n in rec.notes) + "\n</ul>") if rec.notes \
-        else "<p>none</p>"
+    table = _table(["Channel", "Used", "Dropped", "Reason"], rows, left=1, cls="tl") if rows else "<p>No counts.</p>"
+    items = []
+    for n in rec.notes:
+        items.append(f'<li class="caveat">{_e(n)} (listed among the warnings)</li>' if isinstance(n, Caveat)
+                     else f"<li>{_e(n)}</li>")
+    notes = ("<ul>\n" + "\n".join(items) + "\n</ul>") if items else "<p>none</p>"
     return table + "\n<h3>Record notes</h3>\n" + notes
 
 
@@ -294,11 +654,11 @@ def _last_finite(v: np.ndarray) -> float:
     return float(f[-1]) if f.size else math.nan
 
 
-def _onboard(result, dpi: int) -> str:
-    """Sec. 9: the autopilot estimator's own biases beside the identified ones."""
+def _onboard(result, figs: _Figures) -> str:
+    """The autopilot estimator's own biases beside the identified ones."""
     ob = result.problem.record.onboard_biases
     cols = [c for c in ob.columns if c.endswith(".bias")]
-    params = {r.name: r for r in result.parameters.itertuples()} if result.parameters is not None else {}
+    params = {r.name: r for r in result.parameters.itertuples(index=False)} if result.parameters is not None else {}
     rows = []
     for c in cols:
         channel = c[: -len(".bias")]
@@ -315,11 +675,11 @@ def _onboard(result, dpi: int) -> str:
     table = _table(["Channel", "Unit", "Onboard mean", "Onboard last", "Identified (this check)"], rows, left=2)
     note = (f'<p class="note">{len(ob)} onboard samples within the segment. The onboard estimator '
             "may use its own sign convention.</p>")
-    return table + note + _figure(result, "onboard_biases", "onboard biases", dpi)
+    return table + note + figs.block("onboard_biases", "onboard biases")
 
 
 def _correlation(result) -> str:
-    """Sec. 10: correlation matrix of the estimates; |r| above the threshold is highlighted."""
+    """Correlation matrix of the estimates; |r| above the threshold is highlighted."""
     c = result.correlation
     if c is None or not len(c):
         return "<p>No correlation matrix.</p>"
@@ -334,7 +694,7 @@ def _correlation(result) -> str:
             attr = f' class="{cls}"' if cls else ""
             cells.append(f"<td{attr}>{_e(_fixed(M[i, j], 3))}</td>")
         body.append(f'<tr><th class="l">{_e(n)}</th>' + "".join(cells) + "</tr>")
-    return (f"<table>\n{head}\n" + "\n".join(body) + "\n</table>"
+    return (f"<table>\n<thead>{head}</thead>\n" + "\n".join(body) + "\n</table>"
             f'<p class="note">Highlighted: |r| &gt; {CORRELATION_HIGHLIGHT}; such pairs are barely '
             "separated by the data.</p>")
 
@@ -342,46 +702,81 @@ def _correlation(result) -> str:
 # ------------------------------------------------------------------------------------------
 
 
-def _section(anchor: str, title: str, body: str) -> str:
-    return f'<section id="{anchor}">\n<h2>{_e(title)}</h2>\n{body}\n</section>'
+def _section(anchor: str, title: str, body: str, cls: str = "") -> str:
+    c = f' class="{cls}"' if cls else ""
+    return f'<section id="{anchor}"{c}>\n<h2>{_e(title)}</h2>\n{body}\n</section>'
 
 
-def render_report(result, *, title: str | None = None, dpi: int = F.DPI) -> str:
+def _keep_heading(body: str) -> str:
+    """Wrap a section's heading with its first figure (print: never a heading alone at the
+    bottom of a page)."""
+    i = body.find("<h2>")
+    j = body.find("</figure>", i)
+    if i < 0 or j < 0:
+        return body
+    j += len("</figure>")
+    return body[:i] + '<div class="keep">' + body[i:j] + "</div>" + body[j:]
+
+
+def render_report(result, *, title: str | None = None, dpi: int | None = None) -> str:
     """The whole report of a :class:`~smoothid.check.CheckResult` as one HTML string.
 
-    Sections follow Sec. IV of the paper: Table 1 (identified errors), Figs. 2 and 3
-    (initial check), Figs. 4 to 6 (after identification), then diagnostics.
+    ``dpi`` is accepted for compatibility and ignored: the figures are vector graphics.
     """
     r = result
     source = str(result.problem.record.source)
-    title = title or f"smoothid consistency check: {source}"
-    sections = [
-        ("summary", "Summary", _header(r)),
-        ("warnings", "Warnings", _warnings(r)),
-        ("verdict", "Consistency verdict", _verdict(r)),
-        ("parameters", "Identified measurement errors (Table 1)", _parameters(r)),
-        ("initial", "Initial consistency check (Figs. 2 and 3)", _initial_check(r, dpi)),
-        ("after", "Consistency check after identification (Figs. 4 to 6)", _after(r, dpi)),
-        ("residuals", "Residual statistics", _residual_stats(r)),
-        ("convergence", "Convergence history", _convergence(r, dpi)),
-        ("samples", "Samples per channel", _counts(r)),
+    name = Path(source).name if source and not source.startswith("<") else source
+    title = title or f"Kinematic consistency check: {name}"
+    figs = _Figures(r)
+    groups = parameter_groups(r)
+    first = [
+        ("verdict", "1 Verdict per output channel", _verdict_banner(r) + _verdict(r)),
+        ("parameters", "2 Identified measurement errors (Table 1)", _parameters(r)),
+    ]
+    n = 3
+    if groups["datum"]:
+        first.append(("datum", f"{n} Datum offsets", _datum_table(r, groups["datum"])))
+        n += 1
+    if groups["other"]:
+        first.append(("other", f"{n} Other estimated parameters", _other_table(r, groups["other"])))
+        n += 1
+    first.append(("warnings", f"{n} Warnings", _warnings(r)))
+    first.append(("summary", f"{n + 1} Run details", _run_details(r)))
+    n += 2
+    figures = _figures_section(r, figs)
+    later = [("figures", f"{n} Figures", figures, "newpage")]
+    appendix = [
+        ("residuals", "A Residual statistics", _residual_stats(r)),
+        ("convergence", "B Convergence history", _convergence(r, figs)),
+        ("samples", "C Samples per channel", _counts(r)),
     ]
     if result.problem.record.onboard_biases is not None:
-        sections.append(("onboard", "Onboard estimator biases", _onboard(r, dpi)))
-    sections.append(("correlation", "Correlation of the estimates", _correlation(r)))
-    toc = " | ".join(f'<a href="#{a}">{_e(t)}</a>' for a, t, _ in sections)
+        appendix.append(("onboard", "D Onboard estimator biases", _onboard(r, figs)))
+    appendix.append(("correlation", f"{'E' if len(appendix) == 4 else 'D'} Correlation of the estimates",
+                     _correlation(r)))
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    body = "\n".join(_section(a, t, b) for a, t, b in sections)
+    import smoothid
+
+    all_sections = [(a, t, b, "") for a, t, b in first] + later + [(a, t, b, "") for a, t, b in appendix]
+    nav = " | ".join(f'<a href="#{a}">{_e(t)}</a>' for a, t, _, _ in all_sections)
+    body = "\n".join(_section(a, t, b) for a, t, b in first)
+    body += '\n<div class="signoff"><div>Prepared by</div><div>Checked by</div><div>Date</div></div>\n'
+    body += "\n".join(_keep_heading(_section(a, t, b, c)) for a, t, b, c in later)
+    body += "\n" + "\n".join(_keep_heading(_section(a, t, b, "newpage" if i == 0 else ""))
+                             for i, (a, t, b) in enumerate(appendix))
     return (
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
         f"<title>{_e(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
-        f"<h1>{_e(title)}</h1>\n<p class=\"note\">Generated {_e(stamp)} by smoothid. {toc}</p>\n"
+        '<header class="title"><div class="kicker">Flight-test data report \u00b7 kinematic consistency check</div>'
+        f"<h1>{_e(title)}</h1>"
+        f'<div class="meta">{_e(source)} \u00b7 generated {_e(stamp)} by smoothid {_e(smoothid.__version__)} \u00b7 '
+        f"{figs.count} figures</div></header>\n<nav>{nav}</nav>\n"
         f"{body}\n</body>\n</html>\n"
     )
 
 
-def write_report(result, path, **kwargs) -> None:
-    """Write :func:`render_report` to ``path`` (UTF-8)."""
-    from pathlib import Path
+def write_report(result, path, **kwargs) -> Path:
+    """Write :func:`render_report` to ``path`` (UTF-8, atomically) and return the path."""
+    from smoothid.files import atomic_write_text
 
-    Path(path).write_text(render_report(result, **kwargs), encoding="utf-8")
+    return atomic_write_text(Path(path), render_report(result, **kwargs))

@@ -1,0 +1,100 @@
+"""A check as text: the tables the command line prints and :meth:`CheckResult.summary`.
+
+The numbers are formatted as in the report (:mod:`smoothid.report.html`): estimates rounded to
+their standard error, display units (deg/s, deg, g, m, m/s; "-" for scale factors), one
+format per column.
+"""
+
+from __future__ import annotations
+
+from smoothid.report.html import (
+    _estimate_cells,
+    _fixed,
+    _pvalue,
+    _row_decimals,
+    parameter_groups,
+    report_warnings,
+)
+
+__all__ = ["parameter_table_rows", "verdict_table_rows", "plain_table", "summary_text"]
+
+
+def parameter_table_rows(result, group: str = "sensor") -> tuple[list[str], list[list[str]]]:
+    """Header and rows of the estimates of one group (``"sensor"``, ``"datum"``, ``"other"``)."""
+    truth = result.truth is not None
+    header = ["parameter", "estimate \u00b1 s.e.", "unit"]
+    header += ["true", "(est \u2212 true)/s.e."] if truth else ["(est \u2212 nominal)/s.e."]
+    rows = []
+    for r in parameter_groups(result)[group]:
+        cells, _ = _estimate_cells(result, r, truth)
+        if group == "datum" and not truth:
+            cells = cells[:2] + ["(datum)"]
+        rows.append([r.name] + cells)
+    return header, rows
+
+
+def verdict_table_rows(result) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of the consistency verdict per output channel."""
+    header = ["channel", "unit", "RMS", "noise floor", "ratio", "whiteness p", "verdict"]
+    rows = []
+    v = result.consistency
+    if v is None:
+        return header, rows
+    for r in v.itertuples():
+        d = _row_decimals(r.display_noise_floor)
+        cause = r.cause if isinstance(getattr(r, "cause", None), str) else ""
+        verdict = "consistent" if r.consistent else "INCONSISTENT" + (f": {cause}" if cause else "")
+        rows.append([r.channel, r.display_unit, _fixed(r.display_rms, d), _fixed(r.display_noise_floor, d),
+                     _fixed(r.ratio, 2), _pvalue(r.whiteness_p), verdict])
+    return header, rows
+
+
+def plain_table(header: list[str], rows: list[list[str]], left: int = 1, title: str | None = None) -> str:
+    """Columns aligned with spaces (no box drawing, nothing cut): the first ``left`` columns
+    and the last text column left aligned, numbers right aligned."""
+    cols = len(header)
+    width = [max(len(str(x)) for x in [header[i]] + [r[i] for r in rows]) for i in range(cols)]
+
+    def line(cells):
+        out = []
+        for i, c in enumerate(cells):
+            c = str(c)
+            out.append(c.ljust(width[i]) if i < left or i == cols - 1 and not _numeric(c) else c.rjust(width[i]))
+        return "  ".join(out).rstrip()
+
+    lines = ([title] if title else []) + [line(header), "  ".join("-" * w for w in width)] + [line(r) for r in rows]
+    return "\n".join(lines)
+
+
+def _numeric(s: str) -> bool:
+    try:
+        float(s.replace("\u2212", "-").split(" ")[0])
+        return True
+    except ValueError:
+        return False
+
+
+def summary_text(result) -> str:
+    """Verdict, convergence, estimates with units, datum offsets and warnings."""
+    e = result.engine
+    verdict = {True: "CONSISTENT", False: "NOT CONSISTENT", None: "NO VERDICT"}[result.consistent]
+    n = len(result.consistency) if result.consistency is not None else 0
+    bad = 0 if result.consistency is None else int((~result.consistency["consistent"].astype(bool)).sum())
+    lines = [f"{verdict}: {n - bad} of {n} output channels consistent with the kinematics"
+             f"{'' if result.truth is None else ' (simulated flight, true values known)'}",
+             f"{'converged' if e.converged else 'NOT converged'}: {e.message}; cost {e.cost:.6g} after "
+             f"{e.iterations} iterations, {e.smoothings} smoothings (compile {e.compile_time:.2f} s, "
+             f"run {e.run_time:.2f} s)", ""]
+    for group, title in (("sensor", "Identified measurement errors (Eq. 12: measured = scale * true + bias)"),
+                         ("datum", "Datum offsets (reference heights, not sensor errors)"),
+                         ("other", "Other estimated parameters")):
+        header, rows = parameter_table_rows(result, group)
+        if rows:
+            lines += [plain_table(header, rows, title=title), ""]
+    warnings = report_warnings(result)
+    if warnings:
+        lines.append(f"Warnings ({len(warnings)}):")
+        lines += [f"  {i}. {w}" for i, w in enumerate(warnings, 1)]
+    else:
+        lines.append("Warnings: none.")
+    return "\n".join(lines)
