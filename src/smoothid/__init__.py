@@ -1,26 +1,54 @@
-"""smoothid: flight-test data consistency checks by nonlinear smoothing identification."""
+"""smoothid: flight-test data consistency checks by nonlinear smoothing identification.
 
-import jax
+    import smoothid
+    result = smoothid.check("flight.csv", "config.toml")    # a CheckResult
+    print(result.summary())
+    result.parameters.loc["phi.scale", "value"]
+    result.write_report("out/")
+    smoothid.inspect("log.ulg")                             # what a file offers, no identification
+
+See docs/api.md. Names are imported on first use, so that ``import smoothid.io`` stays light.
+"""
+
+import jax as _jax
 
 # Every numerical kernel runs in float64 (see docs/decisions.md).
-jax.config.update("jax_enable_x64", True)
+_jax.config.update("jax_enable_x64", True)
 
 __version__ = "0.1.0"
 
+#: name -> (module, attribute); the public API, imported on first use.
+_LAZY = {
+    "CheckOptions": ("smoothid.check", "CheckOptions"),
+    "CheckResult": ("smoothid.check", "CheckResult"),
+    "Inspection": ("smoothid.check.inspection", "Inspection"),
+    "inspect": ("smoothid.check.inspection", "inspect"),
+    "read_record": ("smoothid.io", "read_record"),
+    "load_config": ("smoothid.io", "load_config"),
+    "FlightRecord": ("smoothid.io", "FlightRecord"),
+    "Config": ("smoothid.io", "Config"),
+    "InputError": ("smoothid.errors", "InputError"),
+    "NotConvergedWarning": ("smoothid.errors", "NotConvergedWarning"),
+    "render_report": ("smoothid.report.html", "render_report"),
+}
 
-__all__ = ["check", "CheckResult", "__version__"]
+__all__ = ["check", *_LAZY, "__version__"]
 
 
 def __getattr__(name):
-    # The application API is imported on first use, so that `import smoothid.io` stays light.
     # `smoothid.check` is the package smoothid/check/, which is callable: smoothid.check(...)
     # runs smoothid.check.check(...).
+    import importlib
+
     if name == "check":
-        import importlib
-
         return importlib.import_module("smoothid.check")
-    if name == "CheckResult":
-        from smoothid.check import CheckResult
-
-        return CheckResult
+    if name in _LAZY:
+        module, attribute = _LAZY[name]
+        value = getattr(importlib.import_module(module), attribute)
+        globals()[name] = value
+        return value
     raise AttributeError(f"module 'smoothid' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(__all__) | {"check"})

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import pandas as pd
 
@@ -22,9 +24,10 @@ class CheckResult:
     Attributes:
         problem: the problem solved (with the noise levels of the last identification).
         engine: the identification result (estimates, uncertainty, trajectory, counters).
-        parameters: one row per estimated error: ``name, channel, kind, value, stderr, unit``
-            (SI) and ``display_value, display_stderr, display_unit`` (deg, deg/s, g, m);
-            scale factors are dimensionless and reported as they are (Eq. 12).
+        parameters: one row per estimated error, indexed by name
+            (``result.parameters.loc["p.bias", "value"]``): ``name, channel, kind, value,
+            stderr, unit`` (SI) and ``display_value, display_stderr, display_unit`` (deg,
+            deg/s, g, m); scale factors are dimensionless (unit "1", shown "-"; Eq. 12).
         smoothed: one row per record row (see :mod:`smoothid.check.tables`).
         residual_stats: per output channel: samples used, mean, standard deviation and RMS of
             the residual, the noise level assumed, and RMS / assumed.
@@ -36,6 +39,10 @@ class CheckResult:
         warnings: everything a user must know before trusting the numbers.
         method: the identification method's name.
         relaxations: noise-relaxation passes (0 or 1).
+        truth: true values (SI) of the parameters of a simulated flight, shown beside the
+            estimates (:meth:`with_truth`); None for real data.
+        truth_source: where the truth came from (a ``truth.json``), for the report.
+        command: the command line that produced the result, for the report's run details.
     """
 
     problem: CheckProblem
@@ -49,6 +56,9 @@ class CheckResult:
     warnings: list[str] = field(default_factory=list)
     method: str = "smoothing"
     relaxations: int = 0
+    truth: Mapping[str, float] | None = None
+    truth_source: str | None = None
+    command: str | None = None
 
     @property
     def converged(self) -> bool:
@@ -58,8 +68,63 @@ class CheckResult:
     def record(self) -> FlightRecord:
         return self.problem.record
 
+    @property
+    def consistent(self) -> bool | None:
+        """Every output channel consistent (None without a verdict)."""
+        if self.consistency is None or not len(self.consistency):
+            return None
+        return bool(self.consistency["consistent"].all())
+
+    def with_truth(self, truth: Mapping[str, float] | str | Path, source: str | None = None) -> "CheckResult":
+        """A copy that knows the true parameter values (SI) of a simulated flight: a mapping, or
+        the path of a ``truth.json`` written by ``smoothid simulate`` (its ``"parameters"``).
+        Parameters missing from it are nominal (bias 0, scale factor 1), as the simulator writes
+        only the errors it applied."""
+        if isinstance(truth, (str, Path)):
+            import json
+
+            from smoothid.errors import InputError
+
+            path = Path(truth)
+            try:
+                data = json.loads(path.read_text(encoding="utf-8"))
+                values = {str(k): float(v) for k, v in data["parameters"].items()}
+            except FileNotFoundError:
+                raise InputError(f"{truth}: truth file not found") from None
+            except (ValueError, KeyError, TypeError, AttributeError) as exc:
+                raise InputError(f"{truth}: not a truth.json of smoothid simulate (expected "
+                                 f'{{"parameters": {{"p.bias": 0.0003, ...}}}}; {type(exc).__name__})') from None
+            return replace(self, truth=values, truth_source=source or str(truth))
+        return replace(self, truth={str(k): float(v) for k, v in dict(truth).items()}, truth_source=source)
+
+    def with_command(self, command: str) -> "CheckResult":
+        """A copy that records the command line that produced it (shown in the report)."""
+        return replace(self, command=str(command))
+
     def summary(self) -> str:
-        return self.engine.summary()
+        """The verdict, the estimates in display units (deg/s, deg, g, m) and the warnings, as text."""
+        from smoothid.report.text import summary_text
+
+        return summary_text(self)
+
+    def __repr__(self) -> str:
+        verdict = {True: "consistent", False: "NOT consistent", None: "no verdict"}[self.consistent]
+        return (f"<CheckResult {self.record.source!r}: {verdict}, "
+                f"{'converged' if self.converged else 'NOT converged'}, {len(self.parameters)} parameters, "
+                f"{len(self.warnings)} warnings>")
+
+    def write_report(self, out_dir, name: str = "report.html") -> Path:
+        """Write the HTML report into ``out_dir`` (created) and return its path."""
+        from smoothid.report.html import write_report
+
+        return write_report(self, Path(out_dir) / name)
+
+    def write_outputs(self, out_dir, report: bool = True) -> dict[str, Path]:
+        """Write ``parameters.json``, ``smoothed.csv`` and (unless ``report=False``)
+        ``report.html`` into ``out_dir``; returns their paths by kind."""
+        from smoothid.report.outputs import write_outputs
+
+        return write_outputs(self, out_dir, report=report)
 
     def to_json(self) -> dict:
         """The content of ``parameters.json``."""
@@ -101,4 +166,6 @@ class CheckResult:
             "timing": {"compile_s": float(e.compile_time), "run_s": float(e.run_time)},
             "source": str(self.record.source),
             "notes": list(self.record.notes),
+            "truth": dict(self.truth) if self.truth is not None else None,
+            "command": self.command,
         }

@@ -32,7 +32,7 @@ __all__ = ["parameter_table", "smoothed_table", "residual_table", "initial_check
 def display(channel: str, kind: str) -> tuple[str, str, float]:
     """(SI unit, display unit, factor) for a parameter of ``channel`` of kind bias or scale."""
     if kind == "scale":
-        return "1", "1", 1.0
+        return "1", "-", 1.0  # dimensionless: "1" in SI (parameters.json), "-" in tables
     ch = channels.channel(channel)
     return ch.si_unit, ch.display_unit, ch.display_factor
 
@@ -45,8 +45,10 @@ def parameter_table(res: IdentificationResult) -> pd.DataFrame:
         rows.append(dict(name=name, channel=channel, kind=kind, value=float(value), stderr=float(err), unit=si,
                          display_value=float(value) * f, display_stderr=float(err) * f, display_unit=du,
                          initial=float(res.initial_theta_full[res.full_names.index(name)])))
-    return pd.DataFrame(rows, columns=["name", "channel", "kind", "value", "stderr", "unit", "display_value",
-                                       "display_stderr", "display_unit", "initial"])
+    table = pd.DataFrame(rows, columns=["name", "channel", "kind", "value", "stderr", "unit", "display_value",
+                                        "display_stderr", "display_unit", "initial"])
+    table.index = pd.Index(table["name"].tolist())  # result.parameters.loc["p.bias", "value"]
+    return table
 
 
 def _scale_bias(res: IdentificationResult, channel: str) -> tuple[float, float]:
