@@ -145,3 +145,111 @@ def test_nested_strategy_from_the_command_line(case, tmp_path):
                               "--strategy", "nested", "--out", str(tmp_path), "--quiet"])
     assert res.exit_code == 0, res.stderr
     assert json.loads((tmp_path / "parameters.json").read_text())["converged"] is True
+
+
+# ------------------------------------------------------------------------------------------
+# Issue 13: piped output, one line per message, help that helps, inspect
+
+
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+
+from smoothid.cli import main  # noqa: E402
+
+
+def _piped(capfd, *argv):
+    """Run the console entry point in-process; capfd makes stdout and stderr pipes (not a tty)."""
+    code = main(list(argv))
+    out, err = capfd.readouterr()
+    return code, out, err
+
+
+def _bad_inputs(tmp_path):
+    good = _good_frame()
+    thetta = _csv(tmp_path, good.rename(columns={"theta": "thetta"}), "thetta.csv")
+    upper = _csv(tmp_path, good.rename(columns={"time": "Time"}), "upper.csv")
+    radar = _csv(tmp_path, good.assign(radar1_range=1000.0), "radar.csv")
+    ok = _csv(tmp_path, good, "good.csv")
+    cfg = tmp_path / "positon.toml"
+    cfg.write_text("[radars.radar1]\npositon = [0.0, 0.0, 0.0]\n")
+    long_message_file = _csv(tmp_path, good, "a" * 120 + ".csv")
+    return [
+        (["check", thetta], ["did you mean 'theta'?"]),
+        (["check", upper], ["did you mean 'time'?"]),
+        (["check", radar], ["add [radars.radar1] position"]),
+        (["check", ok, "--config", str(cfg)], ["unknown key 'positon'", "did you mean 'position'?"]),
+        (["check", ok, "--estimate", "thetta.bias"], ["did you mean 'theta.bias'?"]),
+        (["check", ok, "--estimate", "p.bias", "--from", "5", "--to", "1"], ["--from"]),
+        (["check", str(tmp_path / "missing.csv")], ["not found"]),
+        (["check", long_message_file, "--estimate", "radar9_range.bias"], ["[radars.radar9]"]),
+        (["inspect", thetta], ["did you mean 'theta'?"]),
+        (["check", ok, "--method", "fastest"], ["--method", "smoothid check --help"]),
+        (["check", ok, "--bogus"], ["--bogus"]),
+        (["check"], ["FLIGHT"]),
+        (["check", ok, "--format", "xls"], ["--format"]),
+    ]
+
+
+def test_every_error_is_exactly_one_line_when_piped(tmp_path, capfd):
+    for argv, needles in _bad_inputs(tmp_path):
+        code, out, err = _piped(capfd, *argv)
+        lines = err.splitlines()
+        assert code == 2, (argv, code, err)
+        assert len(lines) == 1 and lines[0].startswith("smoothid: error: "), (argv, err)
+        assert "Traceback" not in err + out
+        for n in needles:
+            assert n in lines[0], (argv, n, lines[0])
+
+
+def test_piped_error_from_a_real_pipe(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "smoothid.cli", "check", str(tmp_path / "nope.csv")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("smoothid: error: ") and "nope.csv" in proc.stderr
+
+
+def test_progress_and_warnings_are_plain_lines_when_piped(case, tmp_path, capfd):
+    _, folder = case
+    code, out, err = _piped(capfd, "check", str(folder / "flight.csv"), "--config", str(folder / "config.toml"),
+                            "--out", str(tmp_path))
+    assert code == 0, err
+    lines = err.splitlines()
+    assert lines and all(line.startswith("smoothid: ") for line in lines)
+    assert any(line.startswith("smoothid: iteration ") for line in lines)
+    assert "\x1b[" not in out + err and "\u2501" not in out  # no colours, no box drawing
+    # the tables are plain text, channel names whole (rich cut them to fit 80 columns)
+    assert "radar1_elevation" in out and "estimate \u00b1 s.e." in out
+    assert "report.html" in out.splitlines()[-1]
+
+
+def test_version_and_help(capfd):
+    import smoothid
+
+    code, out, _ = _piped(capfd, "--version")
+    assert code == 0 and out.strip() == f"smoothid {smoothid.__version__}"
+    code, out, _ = _piped(capfd, "check", "--help")
+    assert code == 0
+    assert "<bool>" not in out and "--quiet" in out and "--allow-truncated" in out
+    assert "<smoothing|augmented|smack|filter-error|output-error>" in out
+    assert "<csv|parquet" in out and "<joint|nested>" in out
+    code, out, _ = _piped(capfd, "demo", "--help")
+    assert code == 0 and "--quiet" in out
+
+
+def test_inspect_lists_channels_and_parameters(case, capfd):
+    sim, folder = case
+    code, out, err = _piped(capfd, "inspect", str(folder / "flight.csv"), "--config", str(folder / "config.toml"),
+                            "--json")
+    assert code == 0, err
+    info = json.loads(out)
+    chans = {c["channel"]: c for c in info["channels"]}
+    assert set(chans) == set(sim.data.columns) - {"time"}
+    assert chans["p"]["rate_hz"] == pytest.approx(20.0) and chans["p"]["unit"] == "rad/s"
+    assert chans["radar1_range"]["used"] == len(sim.data) and chans["radar1_range"]["gaps"] == 0
+    params = {p["name"]: p for p in info["parameters"]}
+    for name in sim.errors:  # the configuration's [estimate] list
+        assert params[name]["estimated"], name
+    assert not params["theta.scale"]["estimated"] and "theta.bias" in params
+    assert info["time_span"] == pytest.approx([0.0, 30.0])
+    code, out, _ = _piped(capfd, "inspect", str(folder / "flight.csv"), "--config", str(folder / "config.toml"))
+    assert code == 0 and "Parameters one may estimate" in out and "phi.scale" in out

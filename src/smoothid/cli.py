@@ -1,11 +1,17 @@
 """The ``smoothid`` command line: parse, call the Python API, print. No logic of its own.
 
-Exit codes: 0 success; 2 bad input (one line on stderr naming the file, column or key); 3 the
-identification did not converge (the outputs and the report are still written).
+Exit codes: 0 success; 2 bad input (one line on stderr naming the file, column or key and
+the fix); 3 the identification did not converge (the outputs and the report are still
+written).
+
+Output: results (tables) on stdout; progress, warnings and errors on stderr, each message one
+line that is never wrapped. On a terminal, tables are drawn with rich and progress is a
+spinner; piped, tables are plain aligned text and progress is one plain line per step.
 """
 
 from __future__ import annotations
 
+import shlex
 import sys
 import time
 from enum import Enum
@@ -13,9 +19,6 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
-from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
 from smoothid.errors import InputError
 from smoothid.methods import METHODS
@@ -23,10 +26,12 @@ from smoothid.methods import METHODS
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
+    rich_markup_mode=None,  # plain help: flags without value placeholders, choices as {a|b}
     help="Flight-test data consistency checks by nonlinear smoothing identification.",
 )
-err_console = Console(stderr=True)
-console = Console()
+
+#: The arguments main() was called with (for the report's run details); None under test runners.
+_ARGV: list[str] | None = None
 
 
 #: --method choices, from the one registry of methods.
@@ -43,17 +48,154 @@ class Case(str, Enum):
     north_crossing = "north-crossing"
 
 
+def _format_names():
+    from smoothid.io.read import READERS
+
+    return {n: n for r in READERS.values() for n in (r.name, *r.aliases)}
+
+
+#: --format choices, from the one registry of readers.
+FormatName = Enum("FormatName", _format_names(), type=str)
+
+
+# ------------------------------------------------------------------------------------------
+# Output
+
+
+def _tty(stream) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
+
+
+def _line(stream, text: str) -> None:
+    """One message, one line: never wrapped, newlines inside a message flattened."""
+    stream.write(" ".join(str(text).split("\n")) + "\n")
+    stream.flush()
+
+
 def _fail(message: str, code: int = 2):
-    err_console.print(f"smoothid: error: {message}", markup=False, highlight=False, soft_wrap=True)
+    _line(sys.stderr, f"smoothid: error: {message}")
     raise typer.Exit(code)
 
 
+def _warn(message: str) -> None:
+    _line(sys.stderr, f"smoothid: warning: {message}")
+
+
+def _print_table(title: str, header: list[str], rows: list[list[str]], left: int = 1, bad_rows=()):
+    """A table on stdout: rich on a terminal, plain aligned text when piped."""
+    if not rows:
+        return
+    if _tty(sys.stdout):
+        from rich.console import Console
+        from rich.table import Table
+
+        table = Table(title=title)
+        for i, h in enumerate(header):
+            table.add_column(h, justify="left" if i < left or i == len(header) - 1 else "right", overflow="fold")
+        for i, r in enumerate(rows):
+            table.add_row(*r, style="bold red" if i in bad_rows else None)
+        Console().print(table)
+    else:
+        from smoothid.report.text import plain_table
+
+        _line(sys.stdout, "")
+        sys.stdout.write(plain_table(header, rows, left=left, title=title) + "\n")
+
+
+class _Progress:
+    """Progress of a check: a spinner on a terminal, plain lines on stderr otherwise."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.live = not quiet and _tty(sys.stderr)
+        self.bar = None
+        self.task = None
+        self.pending: str | None = None  # said with the first step that follows it
+        self.t0 = time.perf_counter()
+
+    def __enter__(self):
+        if self.live:
+            from rich.console import Console
+            from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+            self.bar = Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
+                                console=Console(stderr=True), transient=True)
+            self.bar.__enter__()
+            self.task = self.bar.add_task("starting", total=None)
+        return self
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.__exit__(*exc)
+
+    def say(self, text: str) -> None:
+        if self.quiet:
+            return
+        if self.bar is not None:
+            self.bar.update(self.task, description=text)
+        else:
+            if self.pending:
+                _line(sys.stderr, f"smoothid: {self.pending} ({time.perf_counter() - self.t0:.1f} s)")
+                self.pending = None
+            _line(sys.stderr, f"smoothid: {text}")
+
+    def later(self, doing: str, done: str) -> None:
+        """A step shown at once on a terminal (``doing``) but, piped, printed (``done``) only
+        when the next step starts, so that a bad input leaves one line on stderr: the error."""
+        if self.bar is not None:
+            self.say(doing)
+        else:
+            self.pending = done
+
+    def __call__(self, stage, iteration, cost):
+        if stage == "noise relaxation":
+            self.say(f"noise relaxation after {iteration} iterations (cost {cost:.6g}): output noise levels set "
+                     "to the residual RMS; identifying again, warm-started (the iteration count restarts)")
+        else:
+            self.say(f"{stage} {iteration}: cost {cost:.6g}")
+
+
+def _command_line(ctx: typer.Context) -> str:
+    if _ARGV is not None:
+        return "smoothid " + shlex.join(_ARGV)
+    parts = [ctx.command_path]
+    for k, v in ctx.params.items():
+        if v is None or v is False:
+            continue
+        v = v.value if isinstance(v, Enum) else v
+        parts.append(str(v) if k == "flight" else (f"--{k.replace('_', '-')}" if v is True else
+                                                   f"--{k.replace('_', '-')} {shlex.quote(str(v))}"))
+    return " ".join(parts)
+
+
+# ------------------------------------------------------------------------------------------
+# Commands
+
+
+def _version(value: bool):
+    if value:
+        import smoothid
+
+        _line(sys.stdout, f"smoothid {smoothid.__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main_options(
+    version: bool = typer.Option(False, "--version", help="Print the version and exit.", callback=_version,
+                                 is_eager=True),
+):
+    """Flight-test data consistency checks by nonlinear smoothing identification."""
+
+
 def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=False, max_iterations=None,
-               allow_truncated=False, strategy=None):
+               allow_truncated=False, strategy=None, truth=None, command=None):
     from dataclasses import replace
 
     from smoothid.check import CheckOptions, check
-    from smoothid.report.outputs import write_outputs
 
     options = CheckOptions()
     ident = options.identify
@@ -64,99 +206,142 @@ def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=F
     options = replace(options, identify=ident)
 
     start = time.perf_counter()
-    with Progress(
-        SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
-        console=err_console, transient=True, disable=quiet,
-    ) as bar:
-        task = bar.add_task("reading data", total=None)
-
-        def progress(stage, iteration, cost):
-            bar.update(task, description=f"{stage} {iteration}: cost {cost:.6g}")
-
+    with _Progress(quiet) as progress:
+        progress.later(f"reading {flight}", f"read {flight} and built the problem")
         result = check(flight, config, estimate=estimate, format=fmt, t_from=t_from, t_to=t_to,
                        method=method, allow_truncated=allow_truncated, options=options, progress=progress)
-        bar.update(task, description="writing report")
-        paths = write_outputs(result, out)
+        if truth is not None:
+            result = result.with_truth(truth)
+        if command:
+            result = result.with_command(command)
+        progress.say(f"writing parameters.json, smoothed.csv and report.html into {out}")
+        paths = result.write_outputs(out)
     elapsed = time.perf_counter() - start
     return result, paths, elapsed
 
 
-def _print_parameters(result, truth: dict | None = None):
-    table = Table(title="Identified measurement errors (Eq. 12: measured = scale * true + bias)")
-    table.add_column("parameter")
-    table.add_column("estimate", justify="right")
-    table.add_column("std. error", justify="right")
-    table.add_column("unit")
-    if truth is not None:
-        table.add_column("true", justify="right")
-        table.add_column("(est - true) / s.e.", justify="right")
-    for row in result.parameters.itertuples():
-        cells = [row.name, f"{row.display_value:.5g}", f"{row.display_stderr:.2g}", row.display_unit]
-        if truth is not None:
-            t_si = truth.get(row.name, 1.0 if row.kind == "scale" else 0.0)
-            factor = row.display_value / row.value if row.value else 1.0
-            cells += [f"{t_si * factor:.5g}", f"{(row.value - t_si) / row.stderr:+.2f}"]
-        table.add_row(*cells)
-    console.print(table)
+def _print_results(result):
+    from smoothid.report.text import parameter_table_rows, verdict_table_rows
+
+    for group, title in (("sensor", "Identified measurement errors (Eq. 12: measured = scale * true + bias)"),
+                         ("datum", "Datum offsets (reference heights, not sensor errors)"),
+                         ("other", "Other estimated parameters")):
+        header, rows = parameter_table_rows(result, group)
+        _print_table(title, header, rows)
+    header, rows = verdict_table_rows(result)
+    bad = {i for i, r in enumerate(rows) if not r[-1].startswith("consistent")}
+    _print_table("Consistency verdict (residual against the channel's noise floor)", header, rows, left=2,
+                 bad_rows=bad)
 
 
-def _print_verdict(result):
-    if result.consistency is None or not len(result.consistency):
-        return
-    table = Table(title="Consistency verdict (residual against the channel's noise floor)")
-    for col, just in (("channel", "left"), ("RMS", "right"), ("noise floor", "right"), ("ratio", "right"),
-                      ("whiteness p", "right"), ("verdict", "left")):
-        table.add_column(col, justify=just)
-    for r in result.consistency.itertuples():
-        verdict = "consistent" if r.consistent else f"INCONSISTENT{': ' + r.cause if isinstance(r.cause, str) else ''}"
-        table.add_row(r.channel, f"{r.display_rms:.3g} {r.display_unit}", f"{r.display_noise_floor:.3g}",
-                      f"{r.ratio:.2f}", f"{r.whiteness_p:.2g}", verdict,
-                      style=None if r.consistent else "bold red")
-    console.print(table)
+def _finish(result, paths, elapsed, quiet: bool):
+    from smoothid.report.html import report_warnings
+
+    if not quiet:
+        _print_results(result)
+        for w in report_warnings(result):
+            _warn(w)
+        verdict = {True: "consistent", False: "NOT consistent", None: "no verdict"}[result.consistent]
+        _line(sys.stdout, f"{verdict}; report: {paths.get('report', paths.get('parameters'))} ({elapsed:.1f} s)")
+    if not result.converged:
+        _line(sys.stderr, f"smoothid: the identification did not converge: {result.engine.message} (the outputs are "
+                          "written; raise --max-iterations or check the warnings)")
+        raise typer.Exit(3)
+
+
+def _truth_beside(flight: str) -> str | None:
+    """``truth.json`` written by ``smoothid simulate`` beside ``flight``, if any."""
+    p = Path(flight)
+    t = p.parent / "truth.json"
+    return str(t) if p.suffix.lower() == ".csv" and t.is_file() else None
 
 
 @app.command("check")
 def check_command(
-    flight: str = typer.Argument(..., help="Flight record: CSV, Parquet, MAT, ULog (.ulg), DataFlash (.bin, .px4log)."),
-    config: Optional[str] = typer.Option(None, "--config", "-c", help="TOML configuration."),
-    estimate: Optional[str] = typer.Option(None, "--estimate", "-e", help="Parameters to estimate, e.g. p.bias,phi.scale."),
-    out: Path = typer.Option(Path("smoothid-out"), "--out", "-o", help="Output folder."),
-    fmt: Optional[str] = typer.Option(None, "--format", help="csv, parquet, mat, ulog or dataflash."),
-    t_from: Optional[float] = typer.Option(None, "--from", help="Start of the segment, s."),
-    t_to: Optional[float] = typer.Option(None, "--to", help="End of the segment, s."),
+    ctx: typer.Context,
+    flight: str = typer.Argument(..., metavar="FLIGHT",
+                                 help="Flight record: CSV, Parquet, MAT, ULog (.ulg), DataFlash (.bin, .px4log)."),
+    config: Optional[str] = typer.Option(None, "--config", "-c", metavar="TOML", help="TOML configuration."),
+    estimate: Optional[str] = typer.Option(None, "--estimate", "-e", metavar="NAMES",
+                                           help="Parameters to estimate, e.g. p.bias,phi.scale "
+                                                "(see smoothid inspect FLIGHT)."),
+    out: Path = typer.Option(Path("smoothid-out"), "--out", "-o", metavar="DIR", help="Output folder."),
+    fmt: Optional[FormatName] = typer.Option(None, "--format", help="Input format (default: from the file name)."),
+    t_from: Optional[float] = typer.Option(None, "--from", metavar="SECONDS", help="Start of the segment, s."),
+    t_to: Optional[float] = typer.Option(None, "--to", metavar="SECONDS", help="End of the segment, s."),
     method: MethodName = typer.Option(
         "smoothing", "--method",
         help="; ".join(f"{m.name}: {m.summary}" for m in METHODS.values()) + ".",
     ),
-    max_iterations: Optional[int] = typer.Option(None, "--max-iterations", min=0, help="Quasi-Newton iterations at most."),
-    allow_truncated: bool = typer.Option(False, "--allow-truncated", help="Read a damaged log up to the damage."),
     strategy: Optional[Strategy] = typer.Option(
-        None, "--strategy", help="smoothing method: joint (default, one sweep per update) or nested (Sec. II as printed, BFGS)."
+        None, "--strategy", help="Of the smoothing method: joint (default, one sweep per update) or nested "
+                                 "(Sec. II as printed, BFGS)."
     ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),
+    max_iterations: Optional[int] = typer.Option(None, "--max-iterations", min=0, metavar="N",
+                                                 help="Parameter updates at most."),
+    allow_truncated: bool = typer.Option(False, "--allow-truncated", help="Read a damaged log up to the damage."),
+    truth: Optional[str] = typer.Option(None, "--truth", metavar="JSON",
+                                        help="truth.json of a simulated flight: true values beside the estimates "
+                                             "(default: truth.json beside a CSV FLIGHT, if present)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress, tables or warnings; errors only."),
 ):
     """Identify sensor errors, reconstruct the flight path, write parameters.json, smoothed.csv, report.html."""
+    truth = truth or _truth_beside(flight)
     try:
-        result, paths, elapsed = _run_check(flight, config, estimate, out, fmt, t_from, t_to, method.value, quiet,
-                                            max_iterations, allow_truncated, strategy.value if strategy else None)
+        result, paths, elapsed = _run_check(flight, config, estimate, out, fmt.value if fmt else None, t_from, t_to,
+                                            method.value, quiet, max_iterations, allow_truncated,
+                                            strategy.value if strategy else None, truth, _command_line(ctx))
     except InputError as exc:
         _fail(str(exc))
-    if not quiet:
-        _print_parameters(result)
-        _print_verdict(result)
-        for w in result.warnings:
-            err_console.print(f"warning: {w}", markup=False)
-        console.print(f"outputs in {out} ({elapsed:.1f} s)", markup=False)
-    if not result.converged:
-        err_console.print(f"smoothid: the identification did not converge: {result.engine.message}", markup=False)
-        raise typer.Exit(3)
+    _finish(result, paths, elapsed, quiet)
+
+
+@app.command("inspect")
+def inspect_command(
+    flight: str = typer.Argument(..., metavar="FLIGHT", help="Flight record (any format smoothid check reads)."),
+    config: Optional[str] = typer.Option(None, "--config", "-c", metavar="TOML", help="TOML configuration."),
+    estimate: Optional[str] = typer.Option(None, "--estimate", "-e", metavar="NAMES",
+                                           help="Parameters a check would estimate, e.g. p.bias,phi.scale."),
+    fmt: Optional[FormatName] = typer.Option(None, "--format", help="Input format (default: from the file name)."),
+    t_from: Optional[float] = typer.Option(None, "--from", metavar="SECONDS", help="Start of the segment, s."),
+    t_to: Optional[float] = typer.Option(None, "--to", metavar="SECONDS", help="End of the segment, s."),
+    allow_truncated: bool = typer.Option(False, "--allow-truncated", help="Read a damaged log up to the damage."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON (SI units) instead of tables."),
+):
+    """List what a flight record offers: channels, rates, units, time span, gaps, presets, and the parameters one may estimate."""
+    import json
+
+    from smoothid.check.inspection import inspect
+
+    try:
+        info = inspect(flight, config, format=fmt.value if fmt else None, t_from=t_from, t_to=t_to,
+                       allow_truncated=allow_truncated, estimate=estimate)
+    except InputError as exc:
+        _fail(str(exc))
+    if as_json:
+        sys.stdout.write(json.dumps(info.to_json(), indent=2) + "\n")
+        return
+    t0, t1 = info.time_span
+    _line(sys.stdout, f"{info.source} ({info.format}): {info.samples} samples, {t0:.3f} s to {t1:.3f} s "
+                      f"({t1 - t0:.3f} s), {info.rate_hz:.4g} Hz; configuration {info.config_source}")
+    header, rows = info.channel_rows()
+    _print_table("Channels", header, rows, left=4)
+    header, rows = info.parameter_rows()
+    _print_table("Parameters one may estimate (--estimate, [estimate])", header, rows, left=4)
+    if info.problem_error:
+        _warn(f"a check would fail: {info.problem_error}")
+    for n in info.notes:
+        if n in info.caveats:
+            _warn(n)
+        else:
+            _line(sys.stdout, f"note: {n}")
 
 
 @app.command("simulate")
 def simulate_command(
     case: Case = typer.Argument(Case.vsra, help="vsra (the paper's Sec. IV manoeuvre) or north-crossing."),
-    out: Path = typer.Option(Path("smoothid-sim"), "--out", "-o", help="Output folder."),
-    seed: int = typer.Option(0, "--seed", help="Noise seed."),
+    out: Path = typer.Option(Path("smoothid-sim"), "--out", "-o", metavar="DIR", help="Output folder."),
+    seed: int = typer.Option(0, "--seed", metavar="N", help="Noise seed."),
 ):
     """Write flight.csv, config.toml and truth.json of a simulated flight test."""
     from smoothid.aircraft.simulate import north_crossing_case, vsra_case
@@ -164,36 +349,34 @@ def simulate_command(
     sim = vsra_case(seed=seed) if case is Case.vsra else north_crossing_case(seed=seed)
     paths = sim.write(out)
     for p in paths.values():
-        console.print(str(p), markup=False)
+        _line(sys.stdout, str(p))
 
 
 @app.command("demo")
 def demo_command(
-    out: Path = typer.Option(Path("smoothid-out"), "--out", "-o", help="Output folder."),
-    seed: int = typer.Option(0, "--seed", help="Noise seed of the simulated flight."),
+    ctx: typer.Context,
+    out: Path = typer.Option(Path("smoothid-out"), "--out", "-o", metavar="DIR", help="Output folder."),
+    seed: int = typer.Option(0, "--seed", metavar="N", help="Noise seed of the simulated flight."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress, tables or warnings; errors only."),
 ):
-    """Simulate the paper's VSRA flight, check it, write the report, compare with the truth."""
-    import json
-
+    """Simulate the paper's VSRA flight, check it, write the report with the true values beside the estimates."""
     from smoothid.aircraft.simulate import vsra_case
 
     sim = vsra_case(seed=seed)
     case_dir = Path(out) / "case"
     files = sim.write(case_dir)
-    console.print(f"simulated the VSRA manoeuvre of Sec. IV into {case_dir}", markup=False)
+    if not quiet:
+        _line(sys.stderr, f"smoothid: simulated the VSRA manoeuvre of Sec. IV into {case_dir}")
     try:
         result, paths, elapsed = _run_check(str(files["flight.csv"]), str(files["config.toml"]), None, out,
-                                            None, None, None, "smoothing")
+                                            None, None, None, "smoothing", quiet, truth=str(files["truth.json"]),
+                                            command=_command_line(ctx))
     except InputError as exc:  # pragma: no cover - the simulated case is valid input
         _fail(str(exc))
-    truth = json.loads(Path(files["truth.json"]).read_text())["parameters"]
-    _print_parameters(result, truth)
-    _print_verdict(result)
-    for w in result.warnings:
-        err_console.print(f"warning: {w}", markup=False)
-    console.print(f"report: {paths['report']} ({elapsed:.1f} s)", markup=False)
-    if not result.converged:
-        raise typer.Exit(3)
+    _finish(result, paths, elapsed, quiet)
+
+
+# ------------------------------------------------------------------------------------------
 
 
 def _enable_compilation_cache():
@@ -214,13 +397,32 @@ def _enable_compilation_cache():
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console-script entry point."""
+    """Console-script entry point. Usage errors are one line too, with where to find help."""
+    from typer._click import exceptions as click_exceptions
+
+    global _ARGV
+    _ARGV = list(sys.argv[1:] if argv is None else argv)
     _enable_compilation_cache()
     try:
-        app(args=argv, standalone_mode=True)
+        rv = app(args=_ARGV, prog_name="smoothid", standalone_mode=False)
+    except click_exceptions.NoArgsIsHelpError as exc:
+        _line(sys.stdout, exc.ctx.get_help() if exc.ctx is not None else "")
+        return 0
+    except click_exceptions.UsageError as exc:
+        where = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
+        _line(sys.stderr, f"smoothid: error: {exc.format_message()}{where}")
+        return exc.exit_code
+    except click_exceptions.ClickException as exc:
+        _line(sys.stderr, f"smoothid: error: {exc.format_message()}")
+        return exc.exit_code
+    except click_exceptions.Abort:
+        _line(sys.stderr, "smoothid: aborted")
+        return 130
+    except typer.Exit as exc:
+        return int(exc.exit_code)
     except SystemExit as exc:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
-    return 0
+    return int(rv) if isinstance(rv, int) else 0
 
 
 if __name__ == "__main__":  # pragma: no cover
