@@ -438,7 +438,7 @@ def flight_path_figure(result) -> Figure | None:
     if sites:
         track.append(Points([float(s.position[1]) for s in sites.values()],
                             [float(s.position[0]) for s in sites.values()], texts=list(sites), shape="triangle"))
-        legend.append(Series([], [], color=COLORS["black"], markers=True, label="radar site"))
+        legend.append(Points([], [], shape="triangle", label="radar site"))
     ok = np.flatnonzero(np.isfinite(x) & np.isfinite(y))
     if ok.size:
         track.append(Points([float(y[ok[0]])], [float(x[ok[0]])], texts=["start"], shape="circle",

@@ -425,6 +425,7 @@ def _verdict(result) -> str:
     if v is None or not len(v):
         return "<p>No verdict.</p>"
     rows = []
+    why = not bool(v["consistent"].all())
     for r in v.itertuples():
         cause = getattr(r, "cause", None)
         word = ('<span class="good">consistent</span>' if r.consistent
@@ -432,9 +433,9 @@ def _verdict(result) -> str:
         d = _row_decimals(r.display_noise_floor)
         rows.append([_e(channel_description(r.channel)), _e(r.display_unit), _e(_fixed(r.display_rms, d)),
                      _e(_fixed(r.display_noise_floor, d)), _e(_fixed(r.ratio, 2)), _e(_pvalue(r.whiteness_p)),
-                     word, _e(r.detail)])
-    return (_table(["Channel", "Unit", "Residual RMS", "Noise floor", "Ratio", "Whiteness p", "Verdict", "Why"],
-                   rows, left=2, raw=True, text=(6, 7))
+                     word] + ([_e(r.detail)] if why else []))
+    header = ["Channel", "Unit", "Residual RMS", "Noise floor", "Ratio", "Whiteness p", "Verdict"] + (["Why"] if why else [])
+    return (_table(header, rows, left=2, raw=True, text=(6, 7))
             + '<p class="note">Noise floor: the channel\'s white-noise level from its high-frequency content alone '
             "(third differences), independent of the model. A channel is consistent when its residual RMS is at most "
             "1.5 times the floor and its residual passes a Ljung-Box whiteness test (20 lags, false-alarm rate "
@@ -580,7 +581,7 @@ def _run_details(result) -> str:
     cfg = _config_text(result)
     return (f'<div class="cols"><div>{_kv_table(run)}</div><div>{_kv_table(data)}</div></div>'
             '<div class="cols"><div><h3>Noise levels used</h3>' + _noise_table(result) + "</div>"
-            + '<div><h3>Configuration (effective, defaults left out)</h3>'
+            + '<div><h3>Configuration (effective, SI units, defaults left out)</h3>'
             + f"<pre>{_e(cfg) or 'defaults'}</pre></div></div>")
 
 

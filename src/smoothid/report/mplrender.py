@@ -96,11 +96,16 @@ def png(fig: svg.Figure, dpi: int = 100) -> bytes:
         from matplotlib.lines import Line2D
 
         for s in fig.legend:
-            style = dict(ls="none", marker="o") if s.markers else dict(ls=_dash(s.dash) or "-", lw=s.width)
+            if isinstance(s, svg.Points):
+                style = dict(ls="none", marker={"triangle": "^", "square": "s"}.get(s.shape, "o"))
+            elif s.markers:
+                style = dict(ls="none", marker="o")
+            else:
+                style = dict(ls=_dash(s.dash) or "-", lw=s.width)
             handles.append(Line2D([], [], color=s.color, label=s.label, **style))
         mf.legend(handles=handles, loc="outside upper right", ncols=len(handles), fontsize=7, frameon=False)
     if fig.title:
-        mf.suptitle(fig.title, fontsize=10)
+        mf.suptitle(fig.title, fontsize=10, x=0.01, ha="left")
     buf = io.BytesIO()
     mf.savefig(buf, format="png", dpi=dpi)
     return buf.getvalue()

@@ -171,7 +171,7 @@ class Figure:
     rows: list[list[Panel | None]]
     title: str = ""  # the caption's first sentence (the report numbers it)
     caption: str = ""
-    legend: list[Series] = field(default_factory=list)  # entries shown above the panels
+    legend: list = field(default_factory=list)  # Series or Points entries shown above the panels
     sharex: bool = True
     xlabel: str = "time [s]"
     row_height: float = 100.0
@@ -465,6 +465,17 @@ def _equalise(xl, yl, w: float, h: float):
     return xl, yl
 
 
+def _symbol(cv, shape: str, xv: float, yv: float, s: float, color: str) -> None:
+    if shape == "triangle":
+        pts = f"{_q(xv)},{_q(yv - s * 0.6)} {_q(xv - s * 0.55)},{_q(yv + s * 0.45)} {_q(xv + s * 0.55)},{_q(yv + s * 0.45)}"
+        cv.add(f'<polygon points="{pts}" fill="{color}"/>')
+    elif shape == "square":
+        cv.add(f'<rect x="{_q(xv - s / 2)}" y="{_q(yv - s / 2)}" width="{_q(s)}" height="{_q(s)}" '
+               f'fill="{color}" stroke="#fff" stroke-width="{U}"/>')
+    else:
+        cv.add(f'<circle cx="{_q(xv)}" cy="{_q(yv)}" r="{_q(s / 2)}" fill="{color}" stroke="#fff" stroke-width="{U}"/>')
+
+
 class _Canvas:
     def __init__(self):
         self.parts: list[str] = []
@@ -553,28 +564,21 @@ def _draw_panel(cv: _Canvas, p: Panel, left: float, top: float, w: float, h: flo
                 if not (math.isfinite(xv) and math.isfinite(yv)):
                     continue
                 s = it.size
-                if it.shape == "triangle":
-                    pts = f"{_q(xv)},{_q(yv - s * 0.6)} {_q(xv - s * 0.55)},{_q(yv + s * 0.45)} " \
-                          f"{_q(xv + s * 0.55)},{_q(yv + s * 0.45)}"
-                    cv.add(f'<polygon points="{pts}" fill="{it.color}"/>')
-                elif it.shape == "square":
-                    cv.add(f'<rect x="{_q(xv - s / 2)}" y="{_q(yv - s / 2)}" width="{_q(s)}" height="{_q(s)}" '
-                           f'fill="{it.color}" stroke="#fff" stroke-width="{U}"/>')
-                else:
-                    cv.add(f'<circle cx="{_q(xv)}" cy="{_q(yv)}" r="{_q(s / 2)}" fill="{it.color}" '
-                           f'stroke="#fff" stroke-width="{U}"/>')
+                _symbol(cv, it.shape, float(xv), float(yv), s, it.color)
                 if i < len(it.texts) and it.texts[i]:
-                    cv.text(float(xv) + s * 0.7, float(yv) - s * 0.5, it.texts[i], size=9.5, color=it.color)
-    # colour strip (the key of a ColorPath in another panel)
+                    cv.text(float(xv) + s * 0.7, float(yv) - s * 0.5, it.texts[i], size=9.5, color=COLORS["black"])
+    # colour strip under the time axis (the key of the ColorPaths)
+    strip = 0.0
     if p.time_strip is not None:
         t0, t1 = p.time_strip
-        n = 24
+        n = 32
         edges = np.linspace(t0, t1, n + 1)
         cols = colormap((0.5 * (edges[:-1] + edges[1:]) - t0) / ((t1 - t0) or 1.0))
         xs = X(edges)
         for a, b, col in zip(xs[:-1], xs[1:], cols):
-            cv.add(f'<rect x="{_q(a)}" y="{_q(top + h - 5)}" width="{max(1, _q(b) - _q(a) + 1)}" height="{_q(5)}" '
+            cv.add(f'<rect x="{_q(a)}" y="{_q(top + h + 1)}" width="{max(1, _q(b) - _q(a) + 1)}" height="{_q(5)}" '
                    f'fill="{col}"/>')
+        strip = 6.0
     # frame, tick labels, labels
     cv.add(f'<rect x="{_q(left)}" y="{_q(top)}" width="{_q(w)}" height="{_q(h)}" {_stroke("#555", 0.8, None)}/>')
     if log:
@@ -588,9 +592,9 @@ def _draw_panel(cv: _Canvas, p: Panel, left: float, top: float, w: float, h: flo
             cv.text(left - 5, float(v) + 4, s, size=10, anchor="end")
     if xticks_labels:
         for v, s in zip(X(xt), tick_labels(xt)):
-            cv.text(float(v), top + h + 13, s, size=10, anchor="middle")
+            cv.text(float(v), top + h + 13 + strip, s, size=10, anchor="middle")
         if xlabel:
-            cv.text(left + w / 2, top + h + 27, xlabel, size=10.5, anchor="middle")
+            cv.text(left + w / 2, top + h + 27 + strip, xlabel, size=10.5, anchor="middle")
     if p.ylabel:
         size = min(10.5, max(7.5, h / (0.62 * len(p.ylabel))))
         cv.text(left - 48, top + h / 2, p.ylabel, size=size, anchor="middle", rotate=True)
@@ -604,11 +608,13 @@ def _legend(cv: _Canvas, entries: list[Series], right: float, y: float) -> None:
     x = right
     items = []
     for s in reversed(entries):
-        tw = 6.2 * len(s.label or "") + 34
+        tw = 6.2 * len(s.label or "") + 34 + (10 if isinstance(s, Points) else 0)
         x -= tw
         items.append((x, s))
     for x0, s in items:
-        if s.markers:
+        if isinstance(s, Points):
+            _symbol(cv, s.shape, x0 + 11, y - 4, s.size, s.color)
+        elif s.markers:
             cv.add(f'<path d="M{_q(x0 + 11)} {_q(y - 4)}h0" stroke="{s.color}" stroke-width="{max(s.size, 4) * U:g}" '
                    'stroke-linecap="round"/>')
         else:
@@ -637,7 +643,7 @@ def render(fig: Figure) -> str:
     fig = replace(fig, rows=[[None if p is None else decimated(p, max(1, int(pw))) for p in row]
                              for row in fig.rows])
     top0 = _LEGEND if fig.legend else 4.0
-    xgap = 0.0 if fig.sharex else _MB - 6
+    xgap = 0.0 if fig.sharex else _MB + 4
     cv = _Canvas()
     # shared x limits
     shared = None
