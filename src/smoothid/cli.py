@@ -92,9 +92,14 @@ def _print_table(title: str, header: list[str], rows: list[list[str]], left: int
         from rich.console import Console
         from rich.table import Table
 
+        from smoothid.report.text import _numeric
+
         table = Table(title=title)
+        last = len(header) - 1
+        words_last = not all(_numeric(r[last]) for r in rows)
         for i, h in enumerate(header):
-            table.add_column(h, justify="left" if i < left or i == len(header) - 1 else "right", overflow="fold")
+            table.add_column(h, justify="left" if i < left or (i == last and words_last) else "right",
+                             overflow="fold")
         for i, r in enumerate(rows):
             table.add_row(*r, style="bold red" if i in bad_rows else None)
         Console().print(table)

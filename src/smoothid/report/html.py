@@ -283,10 +283,12 @@ def parameter_groups(result) -> dict[str, list]:
 
 
 def _identifiable(r) -> bool:
+    """False only when the row says so (column ``identifiable``); a missing standard error
+    alone (a method that computes none) is shown as n/a, not as unidentifiable."""
     flag = getattr(r, "identifiable", True)
     if flag is None or (isinstance(flag, float) and math.isnan(flag)):
         flag = True
-    return bool(flag) and _finite(getattr(r, "stderr", None)) is not None
+    return bool(flag)
 
 
 def _display(r) -> tuple[float, float | None, str, float]:
@@ -331,7 +333,11 @@ def _estimate_cells(result, r, truth_col: bool) -> tuple[list[str], str]:
         return cells + ["\u2014"], ""
     v, s = format_estimate(value, err if err is not None else math.nan)
     cells = [f"{v} \u00b1 {s}", unit]
-    stderr = float(r.stderr)
+    stderr = _finite(getattr(r, "stderr", None))
+    if stderr is None or stderr <= 0:
+        t = _truth_value(result, r) if truth_col else None
+        extra = [format_number(t * factor, 6) if t is not None else "n/a"] if truth_col else []
+        return cells + extra + ["n/a"], ""
     if truth_col:
         t = _truth_value(result, r)
         if t is None:

@@ -51,22 +51,24 @@ def verdict_table_rows(result) -> tuple[list[str], list[list[str]]]:
 
 def plain_table(header: list[str], rows: list[list[str]], left: int = 1, title: str | None = None) -> str:
     """Columns aligned with spaces (no box drawing, nothing cut): the first ``left`` columns
-    and the last text column left aligned, numbers right aligned."""
+    and columns of words left aligned, columns of numbers right aligned."""
     cols = len(header)
     width = [max(len(str(x)) for x in [header[i]] + [r[i] for r in rows]) for i in range(cols)]
+    words = [i < left or not all(_numeric(str(r[i])) for r in rows) for i in range(cols)]
 
     def line(cells):
-        out = []
-        for i, c in enumerate(cells):
-            c = str(c)
-            out.append(c.ljust(width[i]) if i < left or i == cols - 1 and not _numeric(c) else c.rjust(width[i]))
-        return "  ".join(out).rstrip()
+        return "  ".join(str(c).ljust(width[i]) if words[i] else str(c).rjust(width[i])
+                         for i, c in enumerate(cells)).rstrip()
 
     lines = ([title] if title else []) + [line(header), "  ".join("-" * w for w in width)] + [line(r) for r in rows]
     return "\n".join(lines)
 
 
 def _numeric(s: str) -> bool:
+    """A cell that reads as a number (``0.0177 \u00b1 0.0004``, ``-1.4``, ``n/a`` and ``-`` too)."""
+    s = str(s).strip()
+    if s in ("", "-", "n/a", "\u2014", "(datum)"):
+        return True
     try:
         float(s.replace("\u2212", "-").split(" ")[0])
         return True
