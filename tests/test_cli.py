@@ -201,11 +201,16 @@ def test_every_error_is_exactly_one_line_when_piped(tmp_path, capfd):
             assert n in lines[0], (argv, n, lines[0])
 
 
-def test_piped_error_from_a_real_pipe(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "smoothid.cli", "check", str(tmp_path / "nope.csv")],
-                          capture_output=True, text=True, timeout=120)
+def test_piped_error_from_a_real_pipe_and_no_matplotlib(tmp_path):
+    # a fresh interpreter with real pipes; it also shows that the check, the report and the
+    # command line import no plotting library (only figure_png imports matplotlib)
+    code = ("import sys, smoothid.check, smoothid.report.html, smoothid.cli as cli; "
+            f"rc = cli.main(['check', {str(tmp_path / 'nope.csv')!r}]); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('matplotlib', 'bokeh'))); sys.exit(rc)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("smoothid: error: ") and "nope.csv" in proc.stderr
+    assert proc.stdout.strip() == "[]"
 
 
 def test_progress_and_warnings_are_plain_lines_when_piped(case, tmp_path, capfd):

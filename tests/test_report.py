@@ -430,13 +430,3 @@ def test_python_api(result, tmp_path):
     path = result.write_report(tmp_path / "r")
     assert path.name == "report.html" and path.read_text().startswith("<!DOCTYPE html>")
 
-
-def test_a_check_and_its_report_never_import_matplotlib(result):
-    import subprocess
-    import sys
-
-    code = ("import sys, smoothid, smoothid.check, smoothid.cli, smoothid.report, smoothid.report.html; "
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('matplotlib', 'bokeh')))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "[]"

@@ -637,7 +637,7 @@ def _convergence(result, figs: _Figures) -> str:
         for i in range(a, b):
             rows.append([str(i), label, f"{cost[i]:.3f}", f"{cost[i] - final:.2e}"])
     return (figs.block("convergence", "convergence history")
-            + _table(["Iteration", "Pass", "Cost J", "J \u2212 J_final of the pass"], rows, left=0))
+            + _table(["Iteration", "Pass", "Cost J", "J \u2212 J_final of the pass"], rows, left=0, text=(1,)))
 
 
 def _counts(result) -> str:
@@ -751,7 +751,7 @@ def render_report(result, *, title: str | None = None, dpi: int | None = None) -
     first.append(("summary", f"{n + 1} Run details", _run_details(r)))
     n += 2
     figures = _figures_section(r, figs)
-    later = [("figures", f"{n} Figures", figures, "newpage")]
+    later = [("figures", f"{n} Figures", figures, "")]
     appendix = [
         ("residuals", "A Residual statistics", _residual_stats(r)),
         ("convergence", "B Convergence history", _convergence(r, figs)),
@@ -769,8 +769,7 @@ def render_report(result, *, title: str | None = None, dpi: int | None = None) -
     body = "\n".join(_section(a, t, b) for a, t, b in first)
     body += '\n<div class="signoff"><div>Prepared by</div><div>Checked by</div><div>Date</div></div>\n'
     body += "\n".join(_keep_heading(_section(a, t, b, c)) for a, t, b, c in later)
-    body += "\n" + "\n".join(_keep_heading(_section(a, t, b, "newpage" if i == 0 else ""))
-                             for i, (a, t, b) in enumerate(appendix))
+    body += "\n" + "\n".join(_keep_heading(_section(a, t, b)) for a, t, b in appendix)
     return (
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
         f"<title>{_e(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
