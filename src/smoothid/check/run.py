@@ -71,7 +71,11 @@ def _fit_delays(problem, method, options, progress, res, passes=MAX_DELAY_PASSES
 def identify_check(problem: CheckProblem, method: str, options: IdentifyOptions, relax_noise: bool = True,
                    progress=None, delay_passes: int = MAX_DELAY_PASSES
                    ) -> tuple[CheckProblem, IdentificationResult, int]:
-    """``(final problem, result, relaxation passes)`` of ``method`` on ``problem``."""
+    """``(final problem, result, relaxation passes)`` of ``method`` on ``problem``.
+
+    ``progress(stage, iteration, cost)`` is called by the method; before the relaxed pass it
+    is called once with stage ``"noise relaxation"`` (the iterations and cost so far), and the
+    stages of that pass carry the suffix ``" (after noise relaxation)"``."""
     if problem.spec.delays:
         problem = problem.with_delay_bases(problem.delay_bases())
     first = run_method(method, problem, options, progress)
@@ -79,6 +83,12 @@ def identify_check(problem: CheckProblem, method: str, options: IdentifyOptions,
     relaxations = 0
     if relax_noise and any(problem.levels[c].source == "estimated" for c in problem.outputs):
         relaxed = problem.with_noise(relaxed_noise(problem.levels, problem.outputs, res.residuals))
+        if progress is not None:  # say why the iteration count starts again
+            progress("noise relaxation", res.iterations, res.cost)
+            report = progress
+
+            def progress(stage, iteration, cost):
+                report(f"{stage} (after noise relaxation)", iteration, cost)
         second = run_method(method, _start(relaxed, method, res), options, progress).after(res)
         problem, res = _fit_delays(relaxed, method, options, progress, second, delay_passes)
         relaxations = 1

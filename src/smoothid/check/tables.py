@@ -51,7 +51,7 @@ def parameter_kind(name: str) -> tuple[str, str]:
 def display(channel: str, kind: str) -> tuple[str, str, float]:
     """(SI unit, display unit, factor) for a parameter (see :func:`parameter_kind`)."""
     if kind == "scale":
-        return "1", "1", 1.0
+        return "1", "-", 1.0  # dimensionless: "1" in SI (parameters.json), "-" in tables
     if kind == "wind":
         return "m/s", "m/s", 1.0
     if kind == "delay":
@@ -68,8 +68,10 @@ def parameter_table(res: IdentificationResult) -> pd.DataFrame:
         rows.append(dict(name=name, channel=channel, kind=kind, value=float(value), stderr=float(err), unit=si,
                          display_value=float(value) * f, display_stderr=float(err) * f, display_unit=du,
                          initial=float(res.initial_theta_full[res.full_names.index(name)])))
-    return pd.DataFrame(rows, columns=["name", "channel", "kind", "value", "stderr", "unit", "display_value",
-                                       "display_stderr", "display_unit", "initial"])
+    table = pd.DataFrame(rows, columns=["name", "channel", "kind", "value", "stderr", "unit", "display_value",
+                                        "display_stderr", "display_unit", "initial"])
+    table.index = pd.Index(table["name"].tolist())  # result.parameters.loc["p.bias", "value"]
+    return table
 
 
 def _scale_bias(res: IdentificationResult, channel: str) -> tuple[float, float]:
