@@ -175,7 +175,8 @@ def test_rows_of_a_flight_with_and_without_a_consistency_verdict():
     assert ra["consistent.phi"] is True or ra["consistent.phi"] == True  # noqa: E712 (pandas boolean)
     assert ra["consistent.radar1_range"] == False  # noqa: E712
     assert ra["inconsistent_channels"] == "radar1_range (range scale error)"
-    assert pd.isna(rb["consistent.phi"]) and pd.isna(rb["inconsistent_channels"])
+    assert ra["consistent"] == False  # noqa: E712 (one channel is not, so the flight is not)
+    assert pd.isna(rb["consistent.phi"]) and pd.isna(rb["inconsistent_channels"]) and pd.isna(rb["consistent"])
     assert rc["status"] == "error" and rc["error"] == "c.csv: not a ULog file" and pd.isna(rc["value"])
     assert ra["value"] == 1e-3 and ra["stderr"] == 1e-4 and ra["unit"] == "rad/s" and ra["status"] == "ok"
     for col in ("flight", "start_time", "parameter", "value", "stderr", "unit", "converged", "status", "error"):
@@ -255,6 +256,13 @@ def test_fleet_page_lists_failed_and_departing_flights_with_links():
     assert "bad&lt;1&gt;" in att and "bad.ulg: not a ULog file" in att and "<1>" not in html
     assert 'href="f02/report.html"' not in html  # no report, no link
     assert html.count("<img ") == 2  # one figure per parameter
+    # drawn by the report's SVG plotter (no matplotlib, no PNG), the departing flight in red
+    assert html.count('src="data:image/svg+xml;base64,') == 2 and "image/png" not in html
+    import base64
+    import re
+
+    first = base64.b64decode(re.search(r'svg\+xml;base64,([A-Za-z0-9+/=]+)"', html).group(1)).decode()
+    assert first.startswith("<svg") and "#d62728" in first and "departs &gt; 3 combined s.e." in first
     assert "AF A" in html and "AF B" in html
 
 

@@ -71,6 +71,11 @@ def test_each_good_flight_row_equals_a_lone_check(fleet):
             assert math.isclose(r["stderr"], p["stderr"], rel_tol=1e-7), (s, name)
             assert r["unit"] == p["unit"] and r["display_unit"] == p["display"]["unit"]
         assert rows["error"].isna().all()
+        # the per-channel verdict of the same check, on every row of the flight
+        assert lone["consistency"], s  # a simulated flight with radar and attitudes has a verdict
+        for ch, v in lone["consistency"].items():
+            assert (rows[f"consistent.{ch}"] == v["consistent"]).all(), (s, ch)
+        assert (rows["consistent"] == lone["consistent"]).all(), s
 
 
 def test_the_corrupt_flight_is_one_error_row_with_its_message(fleet):

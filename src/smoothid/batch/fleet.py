@@ -49,7 +49,8 @@ HUBER_K = 1.345
 BASE_COLUMNS = [
     "flight", "order", "airframe", "start_time", "source", "parameter", "value", "stderr", "unit",
     "display_value", "display_stderr", "display_unit", "converged", "status", "error",
-    "fleet_mean", "fleet_mean_stderr", "fleet_spread", "deviation", "departs", "inconsistent_channels",
+    "fleet_mean", "fleet_mean_stderr", "fleet_spread", "deviation", "departs", "consistent",
+    "inconsistent_channels",
 ]
 
 
@@ -81,6 +82,9 @@ def flight_rows(name: str, source: str, parameters: dict | None = None, error: s
                  "status": "error", "error": error or "failed"}]
     meta = parameters.get("meta") or {}
     flags, inconsistent = _consistency(parameters)
+    consistent = parameters.get("consistent")
+    if consistent is None and flags:
+        consistent = all(flags.values())
     common = {
         "flight": name,
         "airframe": meta.get("airframe"),
@@ -89,6 +93,7 @@ def flight_rows(name: str, source: str, parameters: dict | None = None, error: s
         "converged": bool(parameters.get("converged")),
         "status": _status(parameters),
         "error": None,
+        "consistent": consistent,
         "inconsistent_channels": inconsistent,
         **flags,
     }
@@ -190,7 +195,7 @@ def fleet_table(rows: list[dict]) -> pd.DataFrame:
         table.loc[group.index, "deviation"] = dev
         table.loc[group.index, "departs"] = (dev.abs() > DEPARTURE).fillna(False).to_numpy()
     flags = sorted(c for c in table.columns if c.startswith("consistent."))
-    for c in flags:
+    for c in ["consistent", *flags]:
         table[c] = table[c].astype("boolean")
     for c in ("flight", "airframe", "source", "parameter", "unit", "display_unit", "status", "error",
               "inconsistent_channels"):

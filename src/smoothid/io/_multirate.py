@@ -175,6 +175,7 @@ def assemble(
     notes: list[str],
     onboard_biases: pd.DataFrame | None = None,
     meta: dict[str, str] | None = None,
+    preset: str | None = None,
 ) -> FlightRecord:
     """IMU grid + placed streams -> FlightRecord (automatic airborne segment allowed)."""
     grid, vals, imu_reasons = _imu_grid(imu_t, imu)
@@ -202,4 +203,5 @@ def assemble(
         notes=notes,
         row_label=lambda i: f"IMU sample {i + 1}",
         meta=meta,
+        preset=preset,
     )

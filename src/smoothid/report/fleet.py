@@ -5,21 +5,21 @@ at (failed, not converged, a value departing from the fleet, a channel found inc
 with links to their reports; then for every parameter its value with 1-standard-error bars
 against flight order (by start time where the log has one, else name), one colour per airframe
 where the logs say which, the fleet's robust mean and the departing flights marked and listed;
-last, every flight. Figures are inline PNG, text from data is escaped, nothing is loaded from
+last, every flight. Figures are inline SVG (the report's plotter, :mod:`smoothid.report.svg`), text from data is escaped, nothing is loaded from
 elsewhere. Links to the flights' reports are relative, so the folder can be moved as a whole.
 """
 
 from __future__ import annotations
 
-import math
+import base64
 from datetime import datetime, timezone
 from urllib.parse import quote
 
 import numpy as np
 import pandas as pd
 
-from smoothid.report import figures as F
-from smoothid.report.html import _CSS, _e, _img, _table, format_estimate, format_number
+from smoothid.report import svg
+from smoothid.report.html import _CSS, _e, _table, format_estimate, format_number
 
 __all__ = ["render_fleet_report", "parameter_figure"]
 
@@ -43,48 +43,78 @@ def _flights(table: pd.DataFrame) -> pd.DataFrame:
     return table.drop_duplicates("flight").sort_values("order", kind="stable")
 
 
-def parameter_figure(group: pd.DataFrame, parameter: str, departure: float = 3.0):
-    """Value with 1-s.e. bars against flight order, per airframe; fleet mean and departures."""
-    from matplotlib.figure import Figure
+#: One colour per airframe (matplotlib's tab10, as hex), cycled.
+_AIRFRAME_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
+                    "#17becf", "#d62728"]
+_DEPARTS = "#d62728"
 
+
+def _bars(order: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Vertical error bars as one path: ``(o, lo), (o, hi)``, then a break (NaN), per flight."""
+    n = order.size
+    x = np.column_stack([order, order, np.full(n, np.nan)]).ravel()
+    y = np.column_stack([lo, hi, np.full(n, np.nan)]).ravel()
+    return x, y
+
+
+def parameter_figure(group: pd.DataFrame, parameter: str, departure: float = 3.0) -> svg.Figure:
+    """Value with 1-s.e. bars against flight order, per airframe; fleet mean and departures.
+
+    Drawn by the report's SVG plotter (:mod:`smoothid.report.svg`): every flight is a marker
+    (faint when the identification did not converge), a departing flight has a red halo, the
+    fleet's robust mean is a dashed line and its flight-to-flight spread two dotted ones.
+    """
     g = group.sort_values("order")
     unit = next((u for u in g["display_unit"].dropna()), "")
     factor = 1.0
     ref = g[(g["stderr"] > 0) & g["display_stderr"].notna()]
     if len(ref):
         factor = float(ref["display_stderr"].iloc[0] / ref["stderr"].iloc[0])
-    fig = Figure(figsize=(10.0, 3.2), layout="constrained")
-    ax = fig.subplots()
-    airframes = g["airframe"].fillna(_UNKNOWN)
-    for i, (af, sub) in enumerate(g.groupby(airframes, sort=True)):
-        color = f"C{i % 10}"
-        ok = sub[sub["status"] == "ok"]
-        ax.errorbar(ok["order"], ok["display_value"], yerr=ok["display_stderr"], fmt="o", ms=4, color=color,
-                    capsize=2, lw=1, label=str(af))
-        nc = sub[sub["status"] != "ok"]
-        if len(nc):
-            ax.errorbar(nc["order"], nc["display_value"], yerr=nc["display_stderr"], fmt="o", ms=5, mfc="white",
-                        color=color, capsize=2, lw=1, alpha=0.7, label=f"{af}: not converged")
+    items, legend = [], []
+    dep = g[g["departs"]]
+    if len(dep):  # drawn first: a red disc behind the flight's own marker
+        items.append(svg.Series(dep["order"].to_numpy(float), dep["display_value"].to_numpy(float), color=_DEPARTS,
+                                markers=True, size=10.0, ready=True))
+        legend.append(svg.Series([], [], color=_DEPARTS, markers=True, size=8.0,
+                                 label=f"departs > {departure:g} combined s.e."))
     mu = g["fleet_mean"].dropna()
     if len(mu):
         m = float(mu.iloc[0]) * factor
         tau = float(g["fleet_spread"].dropna().iloc[0]) * factor
-        ax.axhline(m, color="0.3", ls="--", lw=1, label="fleet robust mean")
+        items.append(svg.HLine(m, color=svg.COLORS["black"], dash="5 3", width=1.0))
+        legend.append(svg.Series([], [], color=svg.COLORS["black"], dash="5 3", label="fleet robust mean"))
         if tau > 0:
-            ax.axhspan(m - tau, m + tau, color="0.85", alpha=0.6, lw=0, label="flight-to-flight spread")
-    dep = g[g["departs"]]
-    if len(dep):
-        ax.plot(dep["order"], dep["display_value"], "o", ms=11, mfc="none", mec="red", mew=1.6,
-                label=f"departs > {departure:g} combined s.e.")
-    flights = _flights(g)
-    if len(flights) <= _MAX_TICK_LABELS:
-        ax.set_xticks(flights["order"].to_numpy(), flights["flight"].tolist(), rotation=60, ha="right",
-                      fontsize=7)
-    ax.set_xlabel("flight (in order of start time, else name)")
-    ax.set_ylabel(f"{parameter} [{unit}]" if unit else parameter)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
-    return fig
+            items += [svg.HLine(m - tau, dash="1 2"), svg.HLine(m + tau, dash="1 2")]
+            legend.append(svg.Series([], [], color=svg.COLORS["grey"], dash="1 2", label="\u00b1 flight-to-flight spread"))
+    airframes = g["airframe"].fillna(_UNKNOWN)
+    for i, (af, sub) in enumerate(g.groupby(airframes, sort=True)):
+        color = _AIRFRAME_COLORS[i % len(_AIRFRAME_COLORS)]
+        for converged, part in ((True, sub[sub["status"] == "ok"]), (False, sub[sub["status"] != "ok"])):
+            part = part[part["display_value"].notna()]
+            if not len(part):
+                continue
+            o = part["order"].to_numpy(float)
+            v = part["display_value"].to_numpy(float)
+            e = part["display_stderr"].to_numpy(float)
+            opacity = 1.0 if converged else 0.4
+            bx, by = _bars(o, v - e, v + e)
+            items.append(svg.Series(bx, by, color=color, width=1.0, opacity=opacity, ready=True))
+            items.append(svg.Series(o, v, color=color, markers=True, size=5.0, opacity=opacity, ready=True))
+            legend.append(svg.Series([], [], color=color, markers=True, size=5.0, opacity=opacity,
+                                     label=str(af) if converged else f"{af}: not converged"))
+    n = int(group["order"].max()) if len(group) else 1
+    panel = svg.Panel(items=items, ylabel=f"{parameter} [{unit}]" if unit else parameter, xlim=(0.5, n + 0.5),
+                      integer_x=True)
+    return svg.Figure(f"fleet:{parameter}", [[panel]], title=f"{parameter} across flights",
+                      caption="Value \u00b1 1 standard error against flight order (the numbers of the table of "
+                              "all flights: by start time where the log has one, else by name).",
+                      legend=legend, xlabel="flight (order)", row_height=220.0)
+
+
+def _svg_img(fig: svg.Figure, alt: str) -> str:
+    data = base64.b64encode(svg.render(fig).encode("utf-8")).decode("ascii")
+    return (f'<figure><img alt="{_e(alt)}" src="data:image/svg+xml;base64,{data}">'
+            f'<figcaption class="note">{_e(fig.caption)}</figcaption></figure>')
 
 
 def _attention(table: pd.DataFrame, reports: set[str]) -> str:
@@ -109,10 +139,10 @@ def _attention(table: pd.DataFrame, reports: set[str]) -> str:
     return _table(["flight", "airframe", "start", "status", "why"], rows, left=5, raw=True)
 
 
-def _parameter_section(parameter: str, group: pd.DataFrame, dpi: int, departure: float) -> str:
+def _parameter_section(parameter: str, group: pd.DataFrame, departure: float) -> str:
     parts = []
     try:
-        parts.append(_img(F.fig_to_png(parameter_figure(group, parameter, departure), dpi=dpi), f"{parameter} across flights"))
+        parts.append(_svg_img(parameter_figure(group, parameter, departure), f"{parameter} across flights"))
     except (ValueError, KeyError, IndexError) as exc:
         parts.append(f'<p class="note">figure not available: {_e(exc)}</p>')
     mu = group["fleet_mean"].dropna()
@@ -134,7 +164,7 @@ def _parameter_section(parameter: str, group: pd.DataFrame, dpi: int, departure:
 
 
 def render_fleet_report(table: pd.DataFrame, *, reports: set[str] | None = None, title: str = "smoothid fleet",
-                        summary: dict | None = None, departure: float = 3.0, dpi: int = F.DPI) -> str:
+                        summary: dict | None = None, departure: float = 3.0) -> str:
     """The page of a fleet table. ``reports``: flights whose ``report.html`` exists (linked);
     ``summary``: extra lines for the summary (name -> text), e.g. what this run did;
     ``departure``: the threshold the table's ``departs`` column was computed with."""
@@ -152,7 +182,7 @@ def render_fleet_report(table: pd.DataFrame, *, reports: set[str] | None = None,
                 ("attention", "Failed and inconsistent flights", _attention(table, reports))]
     params = [p for p in table["parameter"].dropna().unique()]
     for p in params:
-        sections.append((f"p-{p}", f"{p} across flights", _parameter_section(p, table[table["parameter"] == p], dpi,
+        sections.append((f"p-{p}", f"{p} across flights", _parameter_section(p, table[table["parameter"] == p],
                                                                                  departure)))
     all_rows = [[str(int(f["order"])), _link(f["flight"], f["flight"] in reports),
                  _e(f["airframe"] if pd.notna(f["airframe"]) else ""), _e(_when(f["start_time"])), _e(f["status"]),
