@@ -345,7 +345,7 @@ def inspect_command(
 
 @app.command("batch")
 def batch_command(
-    inputs: list[str] = typer.Argument(..., metavar="INPUTS...",
+    inputs: list[str] = typer.Argument(..., metavar="INPUTS",
                                        help="Flight records, or folders searched recursively for every supported format."),
     config: Optional[str] = typer.Option(None, "--config", "-c", metavar="TOML",
                                          help="TOML configuration, the same for every flight."),
