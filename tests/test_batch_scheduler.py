@@ -55,6 +55,11 @@ def test_batch_exit_code_and_per_flight_outputs(fleet):
             assert (out / f"f{s}" / "flight" / name).is_file(), (s, name)
     for name in ("fleet.parquet", "fleet.csv", "fleet.html"):
         assert (out / name).is_file()
+    # each flight's report says which command made it, and which flight of the batch it is
+    command = json.loads((out / "f1" / "flight" / "parameters.json").read_text())["command"]
+    # (CliRunner names the program "root"; the installed command says "smoothid")
+    assert command.split()[1] == "batch" and "--scheduler" in command, command
+    assert command.endswith("(flight f1/flight)"), command
 
 
 def test_each_good_flight_row_equals_a_lone_check(fleet):

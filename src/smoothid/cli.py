@@ -172,6 +172,9 @@ def _command_line(ctx: typer.Context) -> str:
         if v is None or v is False:
             continue
         v = v.value if isinstance(v, Enum) else v
+        if k == "inputs":  # smoothid batch's positional arguments
+            parts.extend(shlex.quote(str(i)) for i in v)
+            continue
         parts.append(str(v) if k == "flight" else (f"--{k.replace('_', '-')}" if v is True else
                                                    f"--{k.replace('_', '-')} {shlex.quote(str(v))}"))
     return " ".join(parts)
@@ -345,6 +348,7 @@ def inspect_command(
 
 @app.command("batch")
 def batch_command(
+    ctx: typer.Context,
     inputs: list[str] = typer.Argument(..., metavar="INPUTS",
                                        help="Flight records, or folders searched recursively for every supported format."),
     config: Optional[str] = typer.Option(None, "--config", "-c", metavar="TOML",
@@ -372,7 +376,8 @@ def batch_command(
         bar = PlainProgress(sys.stderr, disable=quiet)
     try:
         with bar:
-            res = batch(inputs, config, out, scheduler=scheduler, workers=workers, force=force, progress=bar.update)
+            res = batch(inputs, config, out, scheduler=scheduler, workers=workers, force=force, progress=bar.update,
+                        command=_command_line(ctx))
     except InputError as exc:
         _fail(str(exc))
     except BatchInterrupted as exc:

@@ -166,6 +166,7 @@ def batch(
     force: bool = False,
     progress=None,
     compilation_cache: bool = True,
+    command: str | None = None,
 ) -> BatchResult:
     """Check every flight of ``inputs`` on Dask and write the fleet's outputs into ``out``.
 
@@ -183,6 +184,8 @@ def batch(
         progress: ``progress(BatchProgress)``, called whenever the counts change.
         compilation_cache: workers enable the persistent JAX compilation cache before their
             first flight (``SMOOTHID_NO_CACHE=1`` also turns it off).
+        command: how the batch was started (the command line gives its own), shown in every
+            flight's report as ``<command> (flight <name>)``; default ``smoothid.batch(...)``.
 
     Raises:
         InputError: no inputs, a bad configuration, or a scheduler that does not answer. A
@@ -246,7 +249,8 @@ def batch(
             def submit(flights_):
                 for f in flights_:
                     job = FlightJob(name=f.name, source=str(f.path), out_dir=str(f.out_dir(out)), config=cfg,
-                                    topic=topic, compilation_cache=compilation_cache)
+                                    topic=topic, compilation_cache=compilation_cache,
+                                    command=command or "Python API: smoothid.batch(...)")
                     fut = c.submit(run_flight, job, key=f"smoothid-flight-{uuid.uuid4().hex[:12]}", pure=False,
                                    retries=0)
                     pending[fut.key] = (fut, f)

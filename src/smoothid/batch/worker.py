@@ -45,6 +45,7 @@ class FlightJob:
     config: object
     topic: str | None = None
     compilation_cache: bool = True
+    command: str | None = None  # how the batch was started, for the flight's report
 
 
 def one_line(exc: BaseException, source: str) -> str:
@@ -129,6 +130,8 @@ def run_flight(job: FlightJob) -> dict:
                 _tell(job, "compiled")
 
         result = check(job.source, job.config, progress=compiled)
+        if job.command:
+            result = result.with_command(f"{job.command} (flight {job.name})")
         write_flight(result, job.out_dir)
         parameters = result.to_json()
         status, error = ("ok" if parameters["converged"] else "not-converged"), None
