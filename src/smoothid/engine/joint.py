@@ -1,4 +1,5 @@
-"""Joint Gauss-Newton strategy: one smoother sweep per parameter update (Eq. 9).
+"""Joint Gauss-Newton strategy: one smoother sweep per parameter update (Eq. 9), for one
+record or several segments that share their parameters.
 
 The nested loop of Sec. II converges the smoothing for every trial parameter vector before
 the costate gradient and the rank-two update move the parameters. Eq. (9) itself is a Newton
@@ -10,26 +11,38 @@ gives both the accessory step of the states and noise (Appendix A) and the Schur
 step of the parameters, ``d_theta = -M^-1 g``, and the three are taken together, with the
 states following through their responses: ``d_s = d_s0 + D d_theta``.
 
-At a fixed point the step is zero, which is the stationarity of J in the initial state, the
+**Several segments** (several manoeuvres flown with the same sensors, issue 11). Given the
+parameters the segments are independent: each has its own initial state and process noise,
+and J of Eq. (3) is the sum of the segments' terms plus one parameter prior. A sweep of each
+segment gives its Schur complement ``M_i`` and gradient ``g_i`` in its own free parameters;
+they are scattered into the shared vector by name and summed, ``d_theta = -(sum M_i)^-1 sum
+g_i``, and each segment then takes its own state and noise step for that ``d_theta``. Nothing
+is concatenated across segments, so no continuity is assumed between them. A parameter may
+be *per segment* (a wind, a terrain height): it is then one entry of the shared vector for
+each segment. One segment is the single-record problem, by the same code.
+
+At a fixed point the step is zero, which is the stationarity of J in the initial states, the
 noise and the parameters: the same optimum as the nested loop and as the augmented-state
 smoother (tests compare them), reached with 9-state matrices only. A backtracking line search
 on J keeps every iteration a descent. The iteration stops when the predicted decrease
-``pred_s + 1/2 g' M^-1 g`` (both parts sums of squares) is below ``decrement_tol``, the rule
-of every method. Standard errors are ``M^-1`` at the optimum, from the last sweep.
+``sum pred_s + 1/2 g' M^-1 g`` (both parts sums of squares) is below ``decrement_tol``, the
+rule of every method. Standard errors are ``M^-1`` at the optimum, from the last sweep; the
+share of each segment in the information is ``M_i`` (:attr:`JointSolution.information`).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
+from dataclasses import dataclass
 from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .discretize import Discretization
-from .gradient import parameter_prior_cost
 from .cache import KERNELS
+from .discretize import Discretization
 from .identify import IdentifyOptions, free_indices
 from .linalg import symmetrize
 from .linear import gram, multi_rhs_smooth
@@ -39,16 +52,25 @@ from .quasinewton import precision_status
 from .result import IdentificationResult
 from .smoother import discrete_map, residuals, rollout, smoothing_cost
 from .status import Status
-from .uncertainty import parameter_statistics
+from .uncertainty import ParameterStatistics, parameter_statistics
 
-__all__ = ["identify_joint"]
+__all__ = ["identify_joint", "identify_segments", "JointSegment", "JointSolution", "joint_sweep", "joint_step",
+           "data_cost"]
 
 
-def _total_cost(model, disc, theta_full, x0, w, data, weights):
+def _data_cost(model, disc, theta_full, x0, w, data, weights):
+    """J of Eq. (3) without the parameter prior (the part one segment contributes)."""
     xs = rollout(model, disc, x0, w, theta_full, data)
     nu = residuals(model, xs, theta_full, data)
-    J = smoothing_cost(x0, w, nu, weights) + parameter_prior_cost(theta_full, weights)
+    J = smoothing_cost(x0, w, nu, weights)
     return jnp.where(jnp.isfinite(J), J, jnp.inf), xs, nu
+
+
+@partial(jax.jit, static_argnames=("model", "disc"))
+def data_cost(model: Model, disc: Discretization, theta_full, x0, w, data: Data, weights: Weights):
+    """Scalar J of one segment at ``(theta_full (P,), x0 (n,), w (N-1, q))``, prior excluded
+    (``inf`` when not finite): the line search's trial."""
+    return _data_cost(model, disc, theta_full, x0, w, data, weights)[0]
 
 
 def _jacobians(model, disc, theta_full, idx, xs, w, data):
@@ -71,12 +93,16 @@ def _jacobians(model, disc, theta_full, idx, xs, w, data):
     return A, G, jnp.where(m, H, 0.0), Ft, jnp.where(m, Ht, 0.0)
 
 
-@partial(jax.jit, static_argnames=("model", "disc", "free", "max_halvings"))
-def _iteration(model: Model, disc: Discretization, free: tuple, max_halvings: int, theta_full, x0, w,
-               data: Data, weights: Weights):
-    """One sweep at (theta, x0, w) and a line search along the joint Gauss-Newton step."""
+@partial(jax.jit, static_argnames=("model", "disc", "free"))
+def joint_sweep(model: Model, disc: Discretization, free: tuple, theta_full, x0, w, data: Data, weights: Weights):
+    """One sweep of one segment at ``(theta_full (P,), x0 (n,), w (N-1, q))``.
+
+    Returns ``(out, carry)``: ``out`` holds ``J`` (the segment's cost, prior excluded), ``M``
+    (k, k) and ``g`` (k,), the segment's Gauss-Newton information and gradient in the free
+    parameters ``free`` (prior excluded), ``xs`` (N, n) and ``nu`` (N, m) at the point;
+    ``carry`` is what :func:`joint_step` needs to give the segment's step for a ``d_theta``."""
     idx = jnp.asarray(free)
-    J, xs, nu = _total_cost(model, disc, theta_full, x0, w, data, weights)
+    J, xs, nu = _data_cost(model, disc, theta_full, x0, w, data, weights)
     A, G, H, Ft, Ht = _jacobians(model, disc, theta_full, idx, xs, w, data)
     Q_sqrt = weights.Q_sqrt
     Gt = jnp.einsum("kiq,qr->kir", G, Q_sqrt)
@@ -88,41 +114,221 @@ def _iteration(model: Model, disc: Discretization, free: tuple, max_halvings: in
     E0 = jnp.concatenate([(weights.x0 - x0)[:, None], jnp.zeros((n, k))], axis=1)
     dX, V, S, Y = multi_rhs_smooth(A, Gt, H, weights.R_inv, weights.P0_inv, C, Rho, E0)
     Gm = gram(dX, V, H, weights.R_inv, weights.P0_inv, Rho, E0)
-    Th = weights.Theta_inv[jnp.ix_(idx, idx)]
-    M = Gm[1:, 1:] + Th
-    M = symmetrize(M)
-    g = Gm[1:, 0] + (weights.Theta_inv @ (theta_full - weights.theta0))[idx]
-    d_theta = -jnp.linalg.solve(M, g)
-    # Predicted decrease: the state part (A8 with theta fixed) plus the parameter part.
+    # Predicted decrease of the state part (A8 with theta fixed).
     Q_pinv_sqrt = jnp.linalg.pinv(Q_sqrt, hermitian=True)
-    v_now = w @ Q_pinv_sqrt
-    dv0 = V[:, :, 0] - v_now
+    dv0 = V[:, :, 0] - w @ Q_pinv_sqrt
     Hdx0 = jnp.einsum("kmi,ki->km", H, dX[:, :, 0])
     pred_s = 0.5 * (dX[0, :, 0] @ weights.P0_inv @ dX[0, :, 0] + jnp.sum(dv0 * dv0)
                     + jnp.sum(Hdx0 * Hdx0 * weights.R_inv[None, :]))
-    pred = pred_s + 0.5 * g @ (-d_theta)
-    dx0 = dX[0, :, 0] + dX[0, :, 1:] @ d_theta
-    v_new = V[:, :, 0] + jnp.einsum("kqp,p->kq", V[:, :, 1:], d_theta)
-    dw = v_new @ Q_sqrt - w
     lam = jnp.einsum("kij,kj->ki", S, dX[:, :, 0]) - Y[:, :, 0]  # A18 of the state column
+    out = dict(J=J, M=symmetrize(Gm[1:, 1:]), g=Gm[1:, 0], xs=xs, nu=nu)
+    carry = dict(dX0=dX[0], V=V, Q_sqrt=Q_sqrt, w=w, pred_s=pred_s, lam=lam)
+    return out, carry
 
-    def trial(alpha):
-        th = theta_full.at[idx].add(alpha * d_theta)
-        return _total_cost(model, disc, th, x0 + alpha * dx0, w + alpha * dw, data, weights)[0]
 
-    def cond(c):
-        alpha, j, ok, _ = c
-        return jnp.logical_and(~ok, j < max_halvings)
+@jax.jit
+def joint_step(carry, d_theta):
+    """The segment's step for the parameter step ``d_theta`` (k,): ``dx0`` (n,), ``dw``
+    (N-1, q), ``pred_s`` (the predicted decrease of its state part) and ``lam`` (N, n), the
+    costates (A18) of the state problem."""
+    dx0 = carry["dX0"][:, 0] + carry["dX0"][:, 1:] @ d_theta
+    v_new = carry["V"][:, :, 0] + jnp.einsum("kqp,p->kq", carry["V"][:, :, 1:], d_theta)
+    return dict(dx0=dx0, dw=v_new @ carry["Q_sqrt"] - carry["w"], pred_s=carry["pred_s"], lam=carry["lam"])
 
-    def body(c):
-        alpha, j, _, _ = c
-        J_t = trial(alpha)
-        ok = J_t <= J - 1e-4 * pred * (2 * alpha - alpha**2)
-        return jnp.where(ok, alpha, 0.5 * alpha), j + 1, ok, J_t
 
-    alpha, _, ok, J_new = jax.lax.while_loop(cond, body, (jnp.array(1.0), jnp.array(0), jnp.array(False), J))
-    return dict(J=J, pred=pred, alpha=alpha, accepted=ok, J_new=J_new, d_theta=d_theta, dx0=dx0, dw=dw,
-                M=M, g=g, lam=lam, xs=xs, nu=nu)
+@dataclass(frozen=True, eq=False)
+class JointSegment:
+    """One segment of a joint identification.
+
+    Attributes:
+        model, data, weights: its model and the ingredients of Eq. (3).
+        estimate: names (from ``model.full_parameter_names``) it estimates; the rest are held
+            at ``theta``.
+        theta: (P,) start of its full parameter vector; x0 (n,) and w (N-1, q) start its
+            initial state and noise (None: ``weights.x0`` and zero).
+    """
+
+    model: Model
+    data: Data
+    weights: Weights
+    estimate: tuple[str, ...]
+    theta: np.ndarray | None = None
+    x0: np.ndarray | None = None
+    w: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class JointSolution:
+    """The shared estimates of :func:`identify_segments` and one result per segment.
+
+    Attributes:
+        names: (K,) names of the shared vector: a per-segment parameter appears once per
+            segment as ``name[i]`` (1-based) when there are several segments.
+        estimates, statistics: (K,) values and their uncertainty (the inverse of ``sum M_i``).
+        information: (S, K, K) each segment's Gauss-Newton information ``M_i`` (prior excluded),
+            scattered into the shared vector: the share of a segment in a parameter is
+            ``information[i, j, j] / sum_i information[i, j, j]``.
+        segments: one :class:`IdentificationResult` per segment, in its own names, with the
+            shared uncertainty restricted to them.
+    """
+
+    names: tuple[str, ...]
+    estimates: np.ndarray
+    statistics: ParameterStatistics
+    information: np.ndarray
+    segments: tuple[IdentificationResult, ...]
+
+
+def shared_name(name: str, segment: int, per_segment, count: int) -> str:
+    """The name of a segment's parameter in the shared vector (``segment`` 0-based)."""
+    return f"{name}[{segment + 1}]" if count > 1 and name in per_segment else name
+
+
+def _restrict(stats: ParameterStatistics, rows: list[int], names, warnings) -> ParameterStatistics:
+    cov = stats.covariance[np.ix_(rows, rows)]
+    return ParameterStatistics(cov, stats.stderr[rows], stats.correlation[np.ix_(rows, rows)],
+                               stats.condition_number, list(warnings))
+
+
+def identify_segments(segments: Sequence[JointSegment], per_segment=frozenset(),
+                      options: IdentifyOptions = IdentifyOptions(), progress=None) -> JointSolution:
+    """Identify the parameters shared by ``segments`` (module docstring).
+
+    A parameter held in one segment and estimated in another is estimated where it is free and
+    held where it is not; a shared parameter's prior is that of the first segment that
+    estimates it. ``per_segment`` names parameters that each segment has its own value of.
+    """
+    t_start = time.perf_counter()
+    count = len(segments)
+    if count == 0:
+        raise ValueError("identify_segments needs at least one segment")
+    disc = options.discretization
+    halvings = options.smoother.max_halvings
+    frees, local_names, rows = [], [], []
+    names: list[str] = []
+    thetas, x0s, ws = [], [], []
+    for i, s in enumerate(segments):
+        frees.append(tuple(int(j) for j in free_indices(s.model, s.estimate)))
+        local_names.append(tuple(s.estimate))
+        r = []
+        for n in s.estimate:
+            key = shared_name(n, i, per_segment, count)
+            if key not in names:
+                names.append(key)
+            r.append(names.index(key))
+        rows.append(np.asarray(r, dtype=int))
+        thetas.append(jnp.asarray(s.weights.theta0 if s.theta is None else s.theta, dtype=float))
+        x0s.append(jnp.asarray(s.weights.x0 if s.x0 is None else s.x0, dtype=float))
+        ws.append(jnp.zeros((s.data.N - 1, s.model.q)) if s.w is None else jnp.asarray(s.w, dtype=float))
+    K = len(names)
+    # The shared vector starts at the first segment that has each entry; the prior of an entry
+    # comes from that segment only, so that a shared prior is counted once.
+    theta_g = np.zeros(K)
+    theta0_g = np.zeros(K)
+    Th_g = np.zeros((K, K))
+    owner = np.full(K, -1)
+    for i, s in enumerate(segments):
+        th0 = np.asarray(s.weights.theta0)
+        Th = np.asarray(s.weights.Theta_inv)
+        mine = [a for a, g in enumerate(rows[i]) if owner[g] < 0]
+        for a in mine:
+            owner[rows[i][a]] = i
+            theta_g[rows[i][a]] = float(np.asarray(thetas[i])[frees[i][a]])
+            theta0_g[rows[i][a]] = th0[frees[i][a]]
+        for a in mine:
+            for b in mine:
+                Th_g[rows[i][a], rows[i][b]] = Th[frees[i][a], frees[i][b]]
+    initial = [np.asarray(t) for t in thetas]
+
+    def local(i, vec):
+        return thetas[i].at[jnp.asarray(frees[i], dtype=int)].set(jnp.asarray(vec[rows[i]]))
+
+    thetas = [local(i, theta_g) if len(frees[i]) else thetas[i] for i in range(count)]
+
+    t0 = time.perf_counter()
+    sweeps, costs = [], []
+    for i, s in enumerate(segments):
+        shapes = (s.data.N, s.data.z.shape[1], tuple(x0s[i].shape), tuple(ws[i].shape))
+        args = (thetas[i], x0s[i], ws[i], s.data, s.weights)
+        sweeps.append(KERNELS.get(("joint-sweep", s.model, disc, frees[i], shapes),
+                                  lambda s=s, i=i, args=args: joint_sweep.lower(s.model, disc, frees[i], *args).compile()))
+        costs.append(KERNELS.get(("data-cost", s.model, disc, shapes),
+                                 lambda s=s, args=args: data_cost.lower(s.model, disc, *args).compile()))
+    compile_time = time.perf_counter() - t0
+
+    def prior(vec):
+        d = vec - theta0_g
+        return 0.5 * float(d @ Th_g @ d), Th_g @ d
+
+    history, status = [], Status.MAX_ITERATIONS
+    it = 0
+    sweep_count = 0
+    outs = steps = None
+    for it in range(options.bfgs.max_iterations + 1):
+        res = [sweeps[i](thetas[i], x0s[i], ws[i], s.data, s.weights) for i, s in enumerate(segments)]
+        outs = [r[0] for r in res]
+        sweep_count += 1
+        J_prior, g_prior = prior(theta_g)
+        J = sum(float(o["J"]) for o in outs) + J_prior
+        M = Th_g.copy()
+        g = g_prior.copy()
+        info = np.zeros((count, K, K))
+        for i, o in enumerate(outs):
+            info[i][np.ix_(rows[i], rows[i])] = np.asarray(o["M"])
+            g[rows[i]] += np.asarray(o["g"])
+        M = symmetrize(M + info.sum(axis=0))
+        try:
+            d_theta = -np.linalg.solve(M, g) if K else np.zeros(0)
+        except np.linalg.LinAlgError:  # an unidentifiable direction gets no step
+            d_theta = -np.linalg.pinv(M, hermitian=True) @ g
+        steps = [joint_step(r[1], jnp.asarray(d_theta[rows[i]])) for i, r in enumerate(res)]
+        pred = sum(float(st["pred_s"]) for st in steps) + 0.5 * float(g @ -d_theta)
+        history.append(J)
+        if progress:
+            progress("iteration", it, J)
+        if not np.isfinite(J):
+            status = Status.NUMERICAL_FAILURE
+            break
+        if pred <= options.bfgs.decrement_tol:
+            status = Status.DECREMENT
+            break
+        if it == options.bfgs.max_iterations:
+            break
+        alpha, accepted = 1.0, False
+        for _ in range(halvings):
+            trial = theta_g + alpha * d_theta
+            J_t = prior(trial)[0] + sum(
+                float(costs[i](local(i, trial), x0s[i] + alpha * steps[i]["dx0"], ws[i] + alpha * steps[i]["dw"],
+                               s.data, s.weights)) for i, s in enumerate(segments))
+            if J_t <= J - 1e-4 * pred * (2 * alpha - alpha**2):
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            status = precision_status(pred, options.bfgs.decrement_tol)
+            break
+        theta_g = theta_g + alpha * d_theta
+        thetas = [local(i, theta_g) for i in range(count)]
+        x0s = [x0s[i] + alpha * steps[i]["dx0"] for i in range(count)]
+        ws = [ws[i] + alpha * steps[i]["dw"] for i in range(count)]
+
+    stats = parameter_statistics(M, np.ones(K), names)
+    total = time.perf_counter() - t_start
+    gnorm = float(np.max(np.abs(g * np.sqrt(np.clip(np.diag(stats.covariance), 0, None))))) if K else 0.0
+    results = []
+    for i, s in enumerate(segments):
+        r = list(rows[i])
+        results.append(IdentificationResult.build(
+            model=s.model, data=s.data, names=local_names[i], theta_full=np.asarray(thetas[i]),
+            initial_theta_full=initial[i], states=outs[i]["xs"], noise=ws[i], costates=steps[i]["lam"],
+            cost=float(J), cost_history=history, statistics=_restrict(stats, r, local_names[i], stats.warnings),
+            status=status, gradient=g[r], gradient_norm=gnorm,
+            stats=dict(iterations=it, smoothings=sweep_count, smoother_iterations=sweep_count,
+                       passes=sweep_count * count, state_dimension=s.model.n, compile_time=compile_time,
+                       run_time=total - compile_time),
+            method="smoothing-joint"))
+    return JointSolution(names=tuple(names), estimates=theta_g, statistics=stats, information=info,
+                         segments=tuple(results))
 
 
 def identify_joint(
@@ -137,54 +343,6 @@ def identify_joint(
     progress=None,
 ) -> IdentificationResult:
     """Identify by joint Gauss-Newton sweeps (module docstring); same result object as ``identify``."""
-    t_start = time.perf_counter()
-    free = tuple(int(i) for i in free_indices(model, estimate))
-    theta = jnp.asarray(weights.theta0 if theta_init is None else theta_init, dtype=float)
-    theta_initial = np.asarray(theta)
-    x0 = jnp.asarray(weights.x0 if x0_start is None else x0_start, dtype=float)
-    w = jnp.zeros((data.N - 1, model.q)) if w_start is None else jnp.asarray(w_start, dtype=float)
-    disc = options.discretization
-    halvings = options.smoother.max_halvings
-    shapes = (data.N, data.z.shape[1], tuple(x0.shape), tuple(w.shape))
-    t0 = time.perf_counter()
-    step = KERNELS.get(("joint", model, disc, free, halvings, shapes),
-                       lambda: _iteration.lower(model, disc, free, halvings, theta, x0, w, data, weights).compile())
-    compile_time = time.perf_counter() - t0
-
-    history, status = [], Status.MAX_ITERATIONS
-    it = 0
-    sweeps = 0
-    out = None
-    for it in range(options.bfgs.max_iterations + 1):
-        out = step(theta, x0, w, data, weights)
-        sweeps += 1
-        J, pred = float(out["J"]), float(out["pred"])
-        history.append(J)
-        if progress:
-            progress("iteration", it, J)
-        if pred <= options.bfgs.decrement_tol:
-            status = Status.DECREMENT
-            break
-        if it == options.bfgs.max_iterations:
-            break
-        if not bool(out["accepted"]):
-            status = precision_status(pred, options.bfgs.decrement_tol)
-            break
-        a = float(out["alpha"])
-        theta = theta.at[jnp.asarray(free)].add(a * out["d_theta"])
-        x0 = x0 + a * out["dx0"]
-        w = w + a * out["dw"]
-
-    M = np.asarray(out["M"])
-    stats = parameter_statistics(M, np.ones(len(free)), list(estimate))
-    g = np.asarray(out["g"])
-    total = time.perf_counter() - t_start
-    gnorm = float(np.max(np.abs(g * np.sqrt(np.clip(np.diag(stats.covariance), 0, None))))) if len(free) else 0.0
-    return IdentificationResult.build(
-        model=model, data=data, names=estimate, theta_full=np.asarray(theta), initial_theta_full=theta_initial,
-        states=out["xs"], noise=w, costates=out["lam"], cost=float(out["J"]), cost_history=history,
-        statistics=stats, status=status, gradient=g, gradient_norm=gnorm,
-        stats=dict(iterations=it, smoothings=sweeps, smoother_iterations=sweeps, passes=sweeps,
-                   state_dimension=model.n, compile_time=compile_time, run_time=total - compile_time),
-        method="smoothing-joint",
-    )
+    seg = JointSegment(model=model, data=data, weights=weights, estimate=tuple(estimate), theta=theta_init,
+                       x0=x0_start, w=w_start)
+    return identify_segments([seg], options=options, progress=progress).segments[0]
