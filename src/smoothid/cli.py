@@ -212,7 +212,8 @@ def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=F
 
     start = time.perf_counter()
     with _Progress(quiet) as progress:
-        progress.later(f"reading {flight}", f"read {flight} and built the problem")
+        what = flight if isinstance(flight, str) else (", ".join(flight) if flight else "the [[segments]]")
+        progress.later(f"reading {what}", f"read {what} and built the problem")
         result = check(flight, config, estimate=estimate, format=fmt, t_from=t_from, t_to=t_to,
                        method=method, allow_truncated=allow_truncated, options=options, progress=progress)
         if truth is not None:
@@ -264,8 +265,10 @@ def _truth_beside(flight: str) -> str | None:
 @app.command("check")
 def check_command(
     ctx: typer.Context,
-    flight: str = typer.Argument(..., metavar="FLIGHT",
-                                 help="Flight record: CSV, Parquet, MAT, ULog (.ulg), DataFlash (.bin, .px4log)."),
+    flights: Optional[list[str]] = typer.Argument(
+        None, metavar="FLIGHT...",
+        help="Flight record(s): CSV, Parquet, MAT, ULog (.ulg), DataFlash (.bin, .px4log). Several: manoeuvres "
+             "flown with the same sensors, identified together (or list them as [[segments]] in the TOML)."),
     config: Optional[str] = typer.Option(None, "--config", "-c", metavar="TOML", help="TOML configuration."),
     estimate: Optional[str] = typer.Option(None, "--estimate", "-e", metavar="NAMES",
                                            help="Parameters to estimate, e.g. p.bias,phi.scale "
@@ -291,7 +294,11 @@ def check_command(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress, tables or warnings; errors only."),
 ):
     """Identify sensor errors, reconstruct the flight path, write parameters.json, smoothed.csv, report.html."""
-    truth = truth or _truth_beside(flight)
+    flights = list(flights or [])
+    if not flights and config is None:
+        _fail("no FLIGHT given (give one or more records, or a --config whose [[segments]] lists them)")
+    truth = truth or (_truth_beside(flights[0]) if flights else None)
+    flight = flights[0] if len(flights) == 1 else (flights or None)
     try:
         result, paths, elapsed = _run_check(flight, config, estimate, out, fmt.value if fmt else None, t_from, t_to,
                                             method.value, quiet, max_iterations, allow_truncated,
@@ -347,11 +354,20 @@ def simulate_command(
     case: Case = typer.Argument(Case.vsra, help="vsra (the paper's Sec. IV manoeuvre) or north-crossing."),
     out: Path = typer.Option(Path("smoothid-sim"), "--out", "-o", metavar="DIR", help="Output folder."),
     seed: int = typer.Option(0, "--seed", metavar="N", help="Noise seed."),
+    heading: Optional[float] = typer.Option(
+        None, "--heading", metavar="DEG",
+        help="vsra: initial heading (default 300, the paper's); another heading with the same errors makes a "
+             "second manoeuvre of the same flight."),
 ):
     """Write flight.csv, config.toml and truth.json of a simulated flight test."""
     from smoothid.aircraft.simulate import north_crossing_case, vsra_case
 
-    sim = vsra_case(seed=seed) if case is Case.vsra else north_crossing_case(seed=seed)
+    if heading is not None and case is not Case.vsra:
+        _fail("--heading: only the vsra case takes an initial heading")
+    if case is Case.vsra:
+        sim = vsra_case(seed=seed) if heading is None else vsra_case(seed=seed, heading_deg=float(heading))
+    else:
+        sim = north_crossing_case(seed=seed)
     paths = sim.write(out)
     for p in paths.values():
         _line(sys.stdout, str(p))

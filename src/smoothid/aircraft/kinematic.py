@@ -102,6 +102,8 @@ class KinematicSpec:
         delays: ``((group, (channel, ...)), ...)``: each group's channels report their value
             ``<group>.delay`` seconds late (model parameters ``<group>.delay`` and the held
             ``<group>.delay_base``, see :func:`kinematic_model`).
+        datums: outputs scaled about a datum, ``measured = scale (true - d) + d + bias`` with the
+            held parameter ``<output>.datum`` (:class:`~smoothid.engine.model.Model`).
     """
 
     outputs: tuple[str, ...]
@@ -110,10 +112,11 @@ class KinematicSpec:
     wind: Literal["none", "constant", "random-walk"] = "none"
     wind_axes: tuple[str, ...] = ("north", "east")
     delays: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    datums: tuple[str, ...] = ()
 
     @classmethod
     def make(cls, outputs, radars=None, lever_arm=(0.0, 0.0, 0.0), wind="none", wind_axes=("north", "east"),
-             delays=()) -> "KinematicSpec":
+             delays=(), datums=()) -> "KinematicSpec":
         """Normalise user input (mappings, lists) and validate it (ValueError naming the fault)."""
         sites = _check_radars(radars or {})
         lever = tuple(float(v) for v in lever_arm)
@@ -146,7 +149,8 @@ class KinematicSpec:
                 seen[c] = g
         if len({g for g, _ in groups}) != len(groups):
             raise ValueError("a delay group is defined twice")
-        return cls(outputs, tuple(sites.items()), lever, wind, wind_axes, groups)
+        datums = tuple(o for o in outputs if o in set(datums))
+        return cls(outputs, tuple(sites.items()), lever, wind, wind_axes, groups, datums)
 
     @property
     def delay_groups(self) -> tuple[str, ...]:
@@ -336,6 +340,7 @@ def _build(spec: KinematicSpec) -> KinematicModel:
         parameter_defaults=defaults,
         parameter_typical=tuple(typical(p) for p in params),
         name="kinematic9" if n_states == 9 else f"kinematic{n_states}",
+        datum_outputs=spec.datums,
         spec=spec,
     )
 

@@ -15,10 +15,12 @@ import types
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from smoothid.engine.discretize import Discretization
 from smoothid.engine.identify import IdentifyOptions
+from smoothid.engine.joint import shared_name
 from smoothid.errors import InputError
 from smoothid.io import Config, load_config, read_record
 from smoothid.io.config import DelaysSection, EstimateSection
@@ -27,7 +29,8 @@ from smoothid.methods import METHODS
 
 from .noise import NoiseLevel, estimate_noise_sigma
 from .problem import PRESET_DELAY_GROUPS, CheckProblem, build_problem
-from .result import CheckResult
+from .result import CheckResult, SegmentedResult
+from .segments import identify_check_segments, per_segment_parameters, segment_sources
 from .run import identify_check
 from .tables import initial_check_table, parameter_table, residual_table, smoothed_table
 from .verdict import channel_verdicts, diagnose, verdict_table, with_delay_lags
@@ -38,7 +41,7 @@ DELAY_SIGNIFICANCE = 3.0
 WHAT_IF_ITERATIONS = 15
 WHAT_IF_DELAY_PASSES = 3
 
-__all__ = ["CheckOptions", "CheckProblem", "CheckResult", "NoiseLevel", "check", "build_problem",
+__all__ = ["CheckOptions", "CheckProblem", "CheckResult", "NoiseLevel", "SegmentedResult", "check", "build_problem",
            "estimate_noise_sigma"]
 
 
@@ -125,12 +128,15 @@ def check(
     allow_truncated: bool = False,
     options: CheckOptions = CheckOptions(),
     progress=None,
-) -> CheckResult:
+) -> CheckResult | SegmentedResult:
     """Check a flight record for kinematic consistency and identify its sensor errors.
 
     Args:
         source: a file path (CSV, Parquet, MAT, ULog, DataFlash) or a pandas DataFrame laid
-            out like the CSV (column ``time`` and canonical channels, SI).
+            out like the CSV (column ``time`` and canonical channels, SI); or a list of them,
+            several manoeuvres flown with the same sensors, identified together with shared
+            sensor errors (a :class:`SegmentedResult`); or None when the configuration lists
+            ``[[segments]]`` (then always a :class:`SegmentedResult`, even for one).
         config: a :class:`~smoothid.io.Config`, a path to a TOML file, or None (defaults).
         estimate: override of ``[estimate] parameters``: ``"p.bias,phi.scale"`` or a list.
         format, t_from, t_to: passed to :func:`smoothid.io.read_record`.
@@ -148,15 +154,25 @@ def check(
     if not isinstance(config, Config):
         config = load_config(config)
     config = config.merge_estimate(estimate)
+    sources = segment_sources(source, config, t_from, t_to)
+    if len(sources) > 1 or config.segments:
+        return _check_segments(sources, config, format, method, allow_truncated, options, progress)
     record = read_record(source, config, format=format, t_from=t_from, t_to=t_to, allow_truncated=allow_truncated)
     problem = build_problem(record, config)
+    problem, res, relaxations = identify_check(problem, method, options.identify, options.relax_noise, progress)
+    return _result(record, config, problem, res, method, options, relaxations)
+
+
+def _result(record, config, problem, res, method, options, relaxations, explain_delays=True, label=None
+            ) -> CheckResult:
+    """The tables, verdict and warnings of one identified record (or segment)."""
     opts = options.identify
-    problem, res, relaxations = identify_check(problem, method, opts, options.relax_noise, progress)
     residual_stats = residual_table(problem, res)
     verdicts = channel_verdicts(problem.record.channels, problem.outputs, res.residuals)
     verdicts = diagnose(verdicts, time=problem.record.time, outputs=problem.outputs, residuals=res.residuals,
                         model_outputs=res.outputs, heading=res.states[:, 2], estimated=set(res.names))
-    verdicts = _delays_explain(record, config, problem, verdicts, method, options)
+    if explain_delays:
+        verdicts = _delays_explain(record, config, problem, verdicts, method, options)
     consistency = verdict_table(verdicts)
     return CheckResult(
         problem=problem,
@@ -171,6 +187,52 @@ def check(
         method=method,
         relaxations=relaxations,
     )
+
+
+def _check_segments(sources, config, format, method, allow_truncated, options, progress):  # noqa: A002
+    """A check of several segments that share their sensor errors (:mod:`smoothid.check.segments`)."""
+    if method != "smoothing" or options.identify.strategy != "joint":
+        raise InputError(f"--method {method}: several segments are identified by the paper's method with the joint "
+                         "strategy only (--method smoothing); check the records one by one to compare methods")
+    labels = [s.label for s in sources]
+    if len(set(labels)) < len(labels):
+        labels = [s.named(2) for s in sources]
+    labels = [lab if labels.count(lab) == 1 else f"{lab} ({i})" for i, lab in enumerate(labels, 1)]
+    records, problems = [], []
+    for s in sources:
+        rec = read_record(s.source, config, format=format, t_from=s.t_from, t_to=s.t_to,
+                          allow_truncated=allow_truncated)
+        records.append(rec)
+        problems.append(build_problem(rec, config))
+    per_segment = per_segment_parameters(config)
+    problems, sol, relaxations = identify_check_segments(problems, per_segment, options.identify,
+                                                         options.relax_noise, progress)
+    segs = tuple(_result(rec, config, p, r, method, options, relaxations, explain_delays=False)
+                 for rec, p, r in zip(records, problems, sol.segments))
+    rows, seen = [], set()
+    for i, seg in enumerate(segs):
+        for row in seg.parameters.itertuples(index=False):
+            key = shared_name(row.name, i, per_segment, len(segs))
+            if key in seen:
+                continue
+            seen.add(key)
+            rows.append({**row._asdict(), "name": key, "segment": i + 1 if key != row.name else 0})
+    table = pd.DataFrame(rows)
+    table.index = pd.Index(table["name"].tolist())
+    info = np.asarray(sol.information)
+    diag = np.stack([np.diag(m) for m in info], axis=1) if len(info) else np.zeros((0, 0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = diag / diag.sum(axis=1, keepdims=True)
+    information = pd.DataFrame(share, index=list(sol.names), columns=labels).loc[table.index]
+    warnings = []
+    for label, seg in zip(labels, segs):
+        warnings += [f"{label}: {w}" for w in seg.warnings if not any(w in x for x in warnings)]
+    shared_warnings = [w for w in sol.statistics.warnings]
+    warnings = shared_warnings + [w for w in warnings if not any(sw in w for sw in shared_warnings)]
+    corr = pd.DataFrame(sol.statistics.correlation, index=list(sol.names), columns=list(sol.names))
+    return SegmentedResult(segments=segs, labels=tuple(labels), parameters=table, information=information,
+                           correlation=corr.loc[table.index, table.index], warnings=warnings, method=method,
+                           relaxations=relaxations)
 
 
 class _CallableModule(types.ModuleType):

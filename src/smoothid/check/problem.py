@@ -129,6 +129,23 @@ class CheckProblem(Problem):
                 out[: N + k, j] = values[-k:, j]
         return out
 
+    # Datums -------------------------------------------------------------------------------
+    def initial_datums(self) -> tuple[str, ...]:
+        """Outputs scaled about their model value at the first sample (``[datum] = "initial"``)."""
+        return tuple(c for c in self.spec.datums if self.config.datum.get(c) == "initial")
+
+    def with_datums(self, datums: Mapping[str, float]) -> "CheckProblem":
+        """The problem with the held ``<channel>.datum`` parameters set to ``datums`` (SI)."""
+        names = self.model.full_parameter_names
+        theta0 = np.array(self.weights.theta0)
+        start = None if self.theta is None else np.array(self.theta)
+        for c, d in datums.items():
+            i = names.index(f"{c}.datum")
+            theta0[i] = d
+            if start is not None:
+                start[i] = d
+        return replace(self, weights=replace(self.weights, theta0=jnp.asarray(theta0)), theta=start)
+
     def with_noise(self, levels: Mapping[str, NoiseLevel]) -> "CheckProblem":
         """The same problem weighted with other output noise levels (inputs keep theirs)."""
         R_inv = jnp.asarray([1.0 / levels[c].sigma ** 2 for c in self.outputs])
@@ -275,9 +292,14 @@ def build_problem(record: FlightRecord, config: Config) -> CheckProblem:
                 f"(remove it from --estimate or [estimate]; channels present: {', '.join(INPUT_CHANNELS + outputs)})"
             )
     radars = {name: tuple(site.position) for name, site in config.radars.items()}
+    missing = [c for c in config.datum if c not in outputs]
+    if missing:
+        raise InputError(f"{config.source}: [datum] {', '.join(missing)}: no data in {record.source} (channels "
+                         f"present: {', '.join(outputs)})")
     wind_axes = ("north", "east", "down") if config.wind.down else ("north", "east")
     try:
-        spec = KinematicSpec.make(outputs, radars, config.airdata.lever_arm, wind, wind_axes, delays)
+        spec = KinematicSpec.make(outputs, radars, config.airdata.lever_arm, wind, wind_axes, delays,
+                                  datums=tuple(config.datum))
     except ValueError as exc:
         raise InputError(f"{config.source}: {exc}") from None
     model = model_for(spec)
@@ -295,6 +317,15 @@ def build_problem(record: FlightRecord, config: Config) -> CheckProblem:
         x0=x0_guess,
         P0_inv=1.0 / np.square(INITIAL_PRIOR_SIGMA + (WIND_PRIOR_SIGMA,) * n_wind),
     )
-    return CheckProblem(model=model, data=data, weights=weights, estimate=estimate, x0=x0_guess,
-                        record=record, config=config, levels=MappingProxyType(levels), x0_guess=x0_guess,
-                        max_delay=config.delays.max_delay)
+    problem = CheckProblem(model=model, data=data, weights=weights, estimate=estimate, x0=x0_guess,
+                           record=record, config=config, levels=MappingProxyType(levels), x0_guess=x0_guess,
+                           max_delay=config.delays.max_delay)
+    if spec.datums:  # "initial" starts at the first measured sample; check/run.py moves it to the model's
+        first = {c: _first_sample(record, c) for c in spec.datums}
+        problem = problem.with_datums({c: first[c] if v == "initial" else float(v) for c, v in config.datum.items()})
+    return problem
+
+
+def _first_sample(record: FlightRecord, channel: str) -> float:
+    values = record.channels[channel].to_numpy(dtype=float)
+    return float(values[np.isfinite(values)][0])

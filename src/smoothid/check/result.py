@@ -6,6 +6,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from smoothid.engine.result import IdentificationResult
@@ -14,7 +15,7 @@ from smoothid.io import FlightRecord
 from .problem import CheckProblem
 from .verdict import verdict_json
 
-__all__ = ["CheckResult"]
+__all__ = ["CheckResult", "SegmentedResult"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,4 +169,139 @@ class CheckResult:
             "notes": list(self.record.notes),
             "truth": dict(self.truth) if self.truth is not None else None,
             "command": self.command,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentedResult:
+    """Result of a check of several segments (:mod:`smoothid.check.segments`).
+
+    Attributes:
+        segments: one :class:`CheckResult` per segment, in the order given, each with the
+            shared estimates and their uncertainty, its own trajectory, residuals and verdict.
+        labels: a name per segment (file and window).
+        parameters: the shared estimates, one row per entry of the shared vector, indexed by
+            name; a per-segment parameter appears once per segment as ``name[i]`` and column
+            ``segment`` says which (0 for a shared one).
+        information: the share (0 to 1) of each segment in the information of each parameter
+            (rows: parameters, columns: segment labels), the diagonal of each segment's
+            Gauss-Newton information over their sum.
+        correlation: correlation matrix of the shared estimates.
+        warnings: everything a user must know, per segment prefixed by its label.
+    """
+
+    segments: tuple[CheckResult, ...]
+    labels: tuple[str, ...]
+    parameters: pd.DataFrame
+    information: pd.DataFrame
+    correlation: pd.DataFrame
+    warnings: list[str] = field(default_factory=list)
+    method: str = "smoothing"
+    relaxations: int = 0
+    truth: Mapping[str, float] | None = None
+    truth_source: str | None = None
+    command: str | None = None
+
+    # The views the command line and the report share with CheckResult ----------------------
+    @property
+    def engine(self) -> IdentificationResult:
+        """The first segment's engine result (status, counters and cost are those of the whole)."""
+        return self.segments[0].engine
+
+    @property
+    def problem(self) -> CheckProblem:
+        return self.segments[0].problem
+
+    @property
+    def record(self) -> FlightRecord:
+        return self.segments[0].record
+
+    @property
+    def converged(self) -> bool:
+        return self.engine.converged
+
+    @property
+    def consistency(self) -> pd.DataFrame:
+        """Every segment's verdict, column ``segment`` (1-based) first."""
+        parts = [s.consistency.assign(segment=i) for i, s in enumerate(self.segments, 1) if s.consistency is not None]
+        table = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+        return table[["segment"] + [c for c in table.columns if c != "segment"]] if len(table) else table
+
+    @property
+    def consistent(self) -> bool | None:
+        flags = [s.consistent for s in self.segments]
+        return None if any(f is None for f in flags) else all(flags)
+
+    @property
+    def smoothed(self) -> pd.DataFrame:
+        """One row per input row of every segment, column ``segment`` (1-based) first."""
+        parts = [s.smoothed.assign(segment=i) for i, s in enumerate(self.segments, 1)]
+        table = pd.concat(parts, ignore_index=True)
+        return table[["segment"] + [c for c in table.columns if c != "segment"]]
+
+    @property
+    def residual_stats(self) -> pd.DataFrame:
+        parts = [s.residual_stats.assign(segment=i) for i, s in enumerate(self.segments, 1)]
+        table = pd.concat(parts, ignore_index=True)
+        return table[["segment"] + [c for c in table.columns if c != "segment"]]
+
+    def with_truth(self, truth, source: str | None = None) -> "SegmentedResult":
+        segs = tuple(s.with_truth(truth, source) for s in self.segments)
+        return replace(self, segments=segs, truth=segs[0].truth, truth_source=segs[0].truth_source)
+
+    def with_command(self, command: str) -> "SegmentedResult":
+        return replace(self, segments=tuple(s.with_command(command) for s in self.segments), command=str(command))
+
+    def summary(self) -> str:
+        from smoothid.report.text import summary_text
+
+        return summary_text(self)
+
+    def __repr__(self) -> str:
+        verdict = {True: "consistent", False: "NOT consistent", None: "no verdict"}[self.consistent]
+        return (f"<SegmentedResult {len(self.segments)} segments: {verdict}, "
+                f"{'converged' if self.converged else 'NOT converged'}, {len(self.parameters)} parameters>")
+
+    def write_report(self, out_dir, name: str = "report.html") -> Path:
+        from smoothid.report.html import write_report
+
+        return write_report(self, Path(out_dir) / name)
+
+    def write_outputs(self, out_dir, report: bool = True) -> dict[str, Path]:
+        from smoothid.report.outputs import write_outputs
+
+        return write_outputs(self, out_dir, report=report)
+
+    def to_json(self) -> dict:
+        """The content of ``parameters.json``: the shared estimates and a summary per segment."""
+        e = self.engine
+        params = {}
+        for row in self.parameters.itertuples():
+            params[row.name] = {
+                "value": float(row.value), "stderr": float(row.stderr), "unit": row.unit,
+                "segment": int(row.segment) or None,
+                "display": {"value": float(row.display_value), "stderr": float(row.display_stderr),
+                            "unit": row.display_unit},
+            }
+        segments = []
+        for i, (label, s) in enumerate(zip(self.labels, self.segments), 1):
+            one = s.to_json()
+            share = self.information[label]
+            segments.append({
+                "segment": i, "label": label, "source": one["source"],
+                "from": float(s.record.time[0]), "to": float(s.record.time[-1]),
+                "consistent": one["consistent"], "consistency": one["consistency"], "samples": one["samples"],
+                "noise": one["noise"], "notes": one["notes"],
+                "information_share": {k: (None if not np.isfinite(v) else float(v)) for k, v in share.items()},
+            })
+        return {
+            "converged": bool(e.converged), "status": e.status.name.lower(), "cost": float(e.cost),
+            "iterations": int(e.iterations), "parameters": params, "method": self.method, "solver": e.method,
+            "message": e.message, "passes": int(e.passes), "smoothings": int(e.smoothings),
+            "gradient_norm": float(e.gradient_norm), "cost_history": [float(c) for c in e.cost_history],
+            "noise_relaxations": self.relaxations,
+            "correlation": {"names": list(self.correlation.index), "matrix": self.correlation.to_numpy().tolist()},
+            "consistent": self.consistent, "warnings": list(self.warnings), "segments": segments,
+            "timing": {"compile_s": float(e.compile_time), "run_s": float(e.run_time)},
+            "truth": dict(self.truth) if self.truth is not None else None, "command": self.command,
         }

@@ -11,6 +11,10 @@
   their residual RMS and the identification runs once more, warm-started where the method
   allows it (:attr:`~smoothid.methods.Method.warm_start`).
 
+* **Datums** (``[datum] <channel> = "initial"``): a channel scaled about its model value at
+  the first sample; that value moves with the estimate, so the held datum is re-set and the
+  identification continued until it stays (at most ``MAX_DATUM_PASSES``).
+
 Nothing is mutated: problems and results are new objects, and the final result's counters and
 cost history cover every identification, so that the cost of the check is reported honestly.
 Its outputs and residuals are moved back to the record's rows (:meth:`CheckProblem.unshift`).
@@ -20,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import jax.numpy as jnp
 import numpy as np
 
 from smoothid.engine.identify import IdentifyOptions
@@ -68,6 +73,39 @@ def _fit_delays(problem, method, options, progress, res, passes=MAX_DELAY_PASSES
     return problem, res
 
 
+#: Passes that move an ``"initial"`` datum to the model's first-sample value at most.
+MAX_DATUM_PASSES = 2
+
+
+def _new_datums(problem: CheckProblem, res: IdentificationResult) -> dict[str, float] | None:
+    """The model's true value (before the errors of Eq. 12) at the first sample for every
+    ``"initial"`` datum, or None when each datum is already there to rounding."""
+    chans = problem.initial_datums()
+    if not chans or not res.converged:
+        return None
+    m = problem.model
+    theta = m.split(jnp.asarray(res.theta_full))[0]
+    y0 = np.asarray(m.measurement(jnp.asarray(res.states[0]), problem.data.u[0], theta, problem.data.t[0]))
+    names = m.full_parameter_names
+    new = {c: float(y0[m.outputs.index(c)]) for c in chans}
+    old = {c: float(res.theta_full[names.index(f"{c}.datum")]) for c in chans}
+    if all(abs(new[c] - old[c]) <= 1e-9 * max(1.0, abs(old[c])) for c in chans):
+        return None
+    return new
+
+
+def _fit_datums(problem, method, options, progress, res):
+    """Scaling about ``d`` = the model's first-sample value: the value moves with the estimate,
+    so the held datum is re-set and the identification continued, warm, until it stays."""
+    for _ in range(MAX_DATUM_PASSES):
+        new = _new_datums(problem, res)
+        if new is None:
+            break
+        problem = problem.with_datums(new)
+        res = run_method(method, _start(problem, method, res).with_datums(new), options, progress).after(res)
+    return problem, res
+
+
 def identify_check(problem: CheckProblem, method: str, options: IdentifyOptions, relax_noise: bool = True,
                    progress=None, delay_passes: int = MAX_DELAY_PASSES
                    ) -> tuple[CheckProblem, IdentificationResult, int]:
@@ -92,6 +130,7 @@ def identify_check(problem: CheckProblem, method: str, options: IdentifyOptions,
         second = run_method(method, _start(relaxed, method, res), options, progress).after(res)
         problem, res = _fit_delays(relaxed, method, options, progress, second, delay_passes)
         relaxations = 1
+    problem, res = _fit_datums(problem, method, options, progress, res)
     if problem.spec.delays:
         res = replace(res, outputs=problem.unshift(res.outputs), residuals=problem.unshift(res.residuals))
     return problem, res, relaxations

@@ -13,6 +13,11 @@ The measurement error model of Eq. (2), ``z = E h_m + b + v`` with ``E`` diagona
 every output carries a scale factor ``<output>.scale`` and a bias ``<output>.bias``. The full
 parameter vector (the paper's theta-bar) is ordered ``[theta, diag(E), b]``; which entries are
 estimated is chosen per problem, not here.
+
+An output listed in ``datum_outputs`` is scaled about a datum ``d`` (the held parameter
+``<output>.datum``, SIDPAC's ``compat`` form and that of many published compatibility
+analyses): ``z = E (h_m - d) + d + b``, which is the plain form with the bias
+``b + (1 - E) d``. With ``d = 0`` the two are the same.
 """
 
 from __future__ import annotations
@@ -63,6 +68,7 @@ class Model:
     parameter_defaults: tuple[float, ...] | None = None
     parameter_typical: tuple[float, ...] | None = None
     name: str = "model"
+    datum_outputs: tuple[str, ...] = ()
 
     def __post_init__(self):
         for label, names in (
@@ -76,6 +82,10 @@ class Model:
             if len(set(names)) != len(names):
                 raise ValueError(f"model {self.name!r}: duplicate names in {label}")
         object.__setattr__(self, "angle_outputs", tuple(self.angle_outputs))
+        object.__setattr__(self, "datum_outputs", tuple(self.datum_outputs))
+        if set(self.datum_outputs) - set(self.outputs):
+            raise ValueError(f"model {self.name!r}: datum_outputs not among outputs: "
+                             f"{sorted(set(self.datum_outputs) - set(self.outputs))}")
         unknown = set(self.angle_outputs) - set(self.outputs)
         if unknown:
             raise ValueError(f"model {self.name!r}: angle_outputs not among outputs: {sorted(unknown)}")
@@ -105,13 +115,14 @@ class Model:
     def p(self) -> int:
         return len(self.parameters)
 
-    # The full parameter vector theta-bar = [theta, diag E, b] ------------------------------
+    # The full parameter vector theta-bar = [theta, diag E, b, datums] ---------------------
     @property
     def full_parameter_names(self) -> tuple[str, ...]:
         return (
             self.parameters
             + tuple(f"{o}.scale" for o in self.outputs)
             + tuple(f"{o}.bias" for o in self.outputs)
+            + tuple(f"{o}.datum" for o in self.datum_outputs)
         )
 
     @property
@@ -120,21 +131,27 @@ class Model:
         return jnp.array([o in self.angle_outputs for o in self.outputs], dtype=bool)
 
     def default_full_parameters(self):
-        """Nominal theta-bar (P,): model defaults, unit scale factors, zero biases."""
+        """Nominal theta-bar (P,): model defaults, unit scale factors, zero biases and datums."""
         theta = self.parameter_defaults or (0.0,) * self.p
         return jnp.concatenate(
-            [jnp.asarray(theta, dtype=float), jnp.ones(self.m), jnp.zeros(self.m)]
+            [jnp.asarray(theta, dtype=float), jnp.ones(self.m), jnp.zeros(self.m), jnp.zeros(len(self.datum_outputs))]
         )
 
     def split(self, theta_full):
         """Split theta-bar (P,) into (theta (p,), scale (m,), bias (m,))."""
         p, m = self.p, self.m
-        return theta_full[:p], theta_full[p : p + m], theta_full[p + m :]
+        return theta_full[:p], theta_full[p : p + m], theta_full[p + m : p + 2 * m]
 
     def outputs_with_errors(self, x, u, theta_full, t):
-        """Model output of Eq. (2) without noise: ``E h_m(x, u, theta, t) + b``, shape (m,)."""
+        """Model output of Eq. (2) without noise, shape (m,): ``E h_m(x, u, theta, t) + b``, or
+        ``E (h_m - d) + d + b`` for the outputs scaled about a datum (module docstring)."""
         theta, scale, bias = self.split(theta_full)
-        return scale * self.measurement(x, u, theta, t) + bias
+        y = self.measurement(x, u, theta, t)
+        if self.datum_outputs:
+            idx = jnp.asarray([self.outputs.index(o) for o in self.datum_outputs])
+            d = jnp.zeros(self.m, dtype=y.dtype).at[idx].set(theta_full[self.p + 2 * self.m :])
+            return scale * (y - d) + d + bias
+        return scale * y + bias
 
     def index(self, kind: str, name: str) -> int:
         names = getattr(self, kind)

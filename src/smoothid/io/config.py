@@ -34,6 +34,14 @@ Every key is optional and unknown keys are rejected. Example::
     [delays]                            # groups of late channels: parameter gnss.delay (s)
     gnss = ["x", "y", "h", "vn", "ve", "vd"]
     max_delay = 1.0
+
+    [datum]                             # scale factors about a datum (SIDPAC's compat form)
+    theta = "initial"                   # or a number, SI (rad): measured = s (true - d) + d + b
+
+    [[segments]]                        # several manoeuvres, one set of sensor errors
+    file = "run1.csv"                   # relative to this file
+    from = 10.0
+    to = 95.0
 """
 
 from __future__ import annotations
@@ -72,6 +80,7 @@ __all__ = [
     "GnssSection",
     "WindSection",
     "DelaysSection",
+    "SegmentEntry",
     "DEFAULT_ESTIMATE",
     "check_parameter",
     "config_from_dict",
@@ -200,6 +209,23 @@ class WindSection(_Section):
     model: Literal["none", "constant", "random-walk"] | None = None
     sigma: StrictFloat = Field(default=0.05, gt=0.0, le=10.0)
     down: StrictBool = False
+    #: With several segments: each has its own constant wind (True) or they share one.
+    per_segment: StrictBool = True
+
+
+class SegmentEntry(_Section):
+    """One ``[[segments]]`` entry: a record (``file``, relative to the configuration file) and
+    an optional time window ``from``/``to`` (s, the record's time base)."""
+
+    file: StrictStr
+    from_: StrictFloat | None = Field(default=None, alias="from")
+    to: StrictFloat | None = None
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if self.from_ is not None and self.to is not None and not self.from_ < self.to:
+            raise ValueError(f"[[segments]] {self.file}: 'from' ({self.from_}) must be less than 'to' ({self.to})")
+        return self
 
 
 class DelaysSection(_Section):
@@ -235,6 +261,8 @@ class Config(_Section):
     gnss: GnssSection = GnssSection()
     wind: WindSection = WindSection()
     delays: DelaysSection = DelaysSection()
+    datum: dict[str, StrictStr | StrictFloat] = Field(default_factory=dict)
+    segments: tuple[SegmentEntry, ...] = ()
 
     _source: str = PrivateAttr(default="<default configuration>")
 
@@ -272,6 +300,16 @@ class Config(_Section):
                 if c in seen:
                     raise ValueError(f"[delays] '{c}' is in both groups '{seen[c]}' and '{group}'")
                 seen[c] = group
+        for key, val in self.datum.items():
+            if key not in known or key in INPUTS:
+                near = closest(key, known)
+                hint = f"; did you mean '{near}'?" if near else ""
+                raise ValueError(f"[datum] key '{key}' is not an output channel (expected one of "
+                                 f"{_channel_list(tuple(k for k in known if k not in INPUTS))}){hint}")
+            if isinstance(val, str) and val != "initial":
+                raise ValueError(f"[datum] {key}: expected \"initial\" or a number (SI), got {val!r}")
+            if not isinstance(val, str) and not math.isfinite(val):
+                raise ValueError(f"[datum] {key}: expected a finite number, got {val}")
         if len(set(self.estimate.parameters)) != len(self.estimate.parameters):
             dup = next(p for p in self.estimate.parameters if self.estimate.parameters.count(p) > 1)
             raise ValueError(f"[estimate] parameters: '{dup}' is listed twice")
@@ -332,13 +370,15 @@ class Config(_Section):
 
 
 # Allowed keys per table, for "unknown key" messages.
-_TOP_KEYS = ("estimate", "noise", "radars", "airdata", "channels", "segment", "gnss", "wind", "delays")
+_TOP_KEYS = ("estimate", "noise", "radars", "airdata", "channels", "segment", "gnss", "wind", "delays", "datum",
+             "segments")
 _SECTION_KEYS = {
     "estimate": ("parameters",),
     "airdata": ("lever_arm",),
     "segment": ("from", "to", "auto"),
     "gnss": ("reference", "velocity"),
-    "wind": ("model", "sigma", "down"),
+    "wind": ("model", "sigma", "down", "per_segment"),
+    "segments": ("file", "from", "to"),
 }
 _NAMED_KEYS = {"radars": ("position",), "channels": ("column", "unit", "sign", "scale")}
 _VEC3_KEYS = {
@@ -368,6 +408,8 @@ def _where(loc: tuple) -> tuple[str, str | None, tuple[str, ...] | None]:
         loc = (loc[0],) + loc[2:]
     if not loc:
         return "", None, None
+    if loc[0] == "segments" and len(loc) >= 3 and loc[1].isdigit():
+        return f"[[segments]] entry {int(loc[1]) + 1}", loc[2], _SECTION_KEYS["segments"]
     sec = loc[0]
     if len(loc) == 1:
         return "", sec, _TOP_KEYS

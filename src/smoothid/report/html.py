@@ -416,7 +416,8 @@ def _verdict_banner(result) -> str:
                 f"tests were met ({_e(e.message)}): the numbers below are not final.</div>")
     if v is None or not len(v):
         return '<div class="banner bad"><b>NO VERDICT.</b> No output channel could be judged.</div>'
-    bad = [r.channel for r in v.itertuples() if not r.consistent]
+    bad = [r.channel if "segment" not in v.columns else f"{r.channel} (segment {r.segment})"
+           for r in v.itertuples() if not r.consistent]
     n = len(v)
     if not bad:
         return (f'<div class="banner ok"><b>CONSISTENT.</b> All {n} output channels are explained by the kinematics '
@@ -437,11 +438,16 @@ def _verdict(result) -> str:
         word = ('<span class="good">consistent</span>' if r.consistent
                 else '<span class="bad">inconsistent</span>' + (f": {_e(cause)}" if isinstance(cause, str) else ""))
         d = _row_decimals(r.display_noise_floor)
-        rows.append([_e(channel_description(r.channel)), _e(r.display_unit), _e(_fixed(r.display_rms, d)),
-                     _e(_fixed(r.display_noise_floor, d)), _e(_fixed(r.ratio, 2)), _e(_pvalue(r.whiteness_p)),
-                     word] + ([_e(r.detail)] if why else []))
+        seg = [str(r.segment)] if "segment" in v.columns else []
+        rows.append(seg + [_e(channel_description(r.channel)), _e(r.display_unit), _e(_fixed(r.display_rms, d)),
+                           _e(_fixed(r.display_noise_floor, d)), _e(_fixed(r.ratio, 2)), _e(_pvalue(r.whiteness_p)),
+                           word] + ([_e(r.detail)] if why else []))
     header = ["Channel", "Unit", "Residual RMS", "Noise floor", "Ratio", "Whiteness p", "Verdict"] + (["Why"] if why else [])
-    return (_table(header, rows, left=2, raw=True, text=(6, 7))
+    if "segment" in v.columns:
+        header = ["Segment"] + header
+    k = len(header) - len(["Channel", "Unit", "Residual RMS", "Noise floor", "Ratio", "Whiteness p", "Verdict"]
+                          ) - (1 if why else 0)
+    return (_table(header, rows, left=2 + k, raw=True, text=(6 + k, 7 + k))
             + '<p class="note">Noise floor: the channel\'s white-noise level from its high-frequency content alone '
             "(third differences), independent of the model. A channel is consistent when its residual RMS is at most "
             "1.5 times the floor and its residual passes a one-sided whiteness test (the sum of its autocorrelations over "
@@ -463,7 +469,7 @@ def report_warnings(result) -> list[str]:
     items = list(result.warnings)
     if not result.engine.converged and not any("converge" in w for w in items):
         items.insert(0, f"the identification did not converge: {result.engine.message}")
-    items += [c for c in caveats(result.problem.record.notes) if c not in items]
+    items += [c for c in caveats(result.problem.record.notes) if not any(i.endswith(c) for i in items)]
     return items
 
 
@@ -582,6 +588,13 @@ def _run_details(result) -> str:
         ("Outputs", _e(", ".join(result.problem.outputs))),
         ("Estimated", _e(", ".join(result.problem.estimate))),
     ]
+    if getattr(result, "segments", None):  # the first segment's record above; every segment here
+        data[0] = ("Sources", "<br>".join(_e(f"{i}: {s.record.source}") for i, s in enumerate(result.segments, 1)))
+        data[1] = ("SHA-256", "<br>".join(f"<code>{_e(_digest(str(s.record.source)) or 'n/a')}</code>"
+                                          for s in result.segments))
+        data[3] = ("Samples", _e(" + ".join(str(len(s.record.time)) for s in result.segments)))
+        data[4] = ("Time span", _e("; ".join(f"{s.record.time[0]:.3f} to {s.record.time[-1]:.3f} s"
+                                              for s in result.segments)))
     if getattr(result, "truth", None) is not None:
         data.append(("True values", _e(getattr(result, "truth_source", None) or "given (simulated flight)")))
     cfg = _config_text(result)
@@ -605,6 +618,31 @@ def _figures_section(result, figs: _Figures) -> str:
     for k, _, _ in F.channel_groups(outputs):
         parts.append(figs.block(f"after:{k}", f"after identification {k}"))
     return "\n".join(p for p in parts if p)
+
+
+def _segments(result) -> str:
+    """Per segment: its record and window, samples, verdict; then the share of each segment in
+    the information of each parameter (the diagonal of its Gauss-Newton information over the
+    sum), which says which manoeuvre identifies what."""
+    rows = []
+    for i, (label, seg) in enumerate(zip(result.labels, result.segments), 1):
+        t = seg.record.time
+        v = seg.consistency
+        bad = [] if v is None else [str(c) for c, ok in zip(v["channel"], v["consistent"]) if not ok]
+        word = ('<span class="good">consistent</span>' if not bad
+                else '<span class="bad">inconsistent</span>: ' + _e(", ".join(bad)))
+        rows.append([str(i), _e(label), _e(f"{t[0]:.2f}"), _e(f"{t[-1]:.2f}"), str(len(t)), word])
+    table = _table(["Segment", "Record", "From (s)", "To (s)", "Samples", "Verdict"], rows, left=2, raw=True,
+                   text=(5,))
+    info = result.information
+    head = ["Parameter"] + [f"{i}" for i in range(1, len(result.segments) + 1)]
+    share_rows = [[_e(n)] + [("" if not np.isfinite(x) else f"{100 * x:.0f} %") for x in info.loc[n].to_numpy()]
+                  for n in info.index]
+    note = ('<p class="note">Share of each segment (columns, numbered as above) in the information of each '
+            "parameter: the diagonal of the segment's Gauss-Newton information matrix over the sum of all segments. "
+            "Sensor errors, delays and noise levels are shared by the segments; each has its own initial state, "
+            "process noise, datum offsets and (unless [wind] per_segment = false) wind, listed as name[segment].</p>")
+    return table + "\n<h3>Information per segment</h3>\n" + _table(head, share_rows, left=1) + note
 
 
 def _residual_stats(result) -> str:
@@ -731,16 +769,23 @@ def render_report(result, *, title: str | None = None, dpi: int | None = None) -
     ``dpi`` is accepted for compatibility and ignored: the figures are vector graphics.
     """
     r = result
+    segments = tuple(getattr(result, "segments", ()))
     source = str(result.problem.record.source)
     name = Path(source).name if source and not source.startswith("<") else source
+    if segments:
+        source = "; ".join(result.labels)
+        name = f"{len(segments)} segments"
     title = title or f"Kinematic consistency check: {name}"
-    figs = _Figures(r)
+    figs = _Figures(segments[0] if segments else r)
     groups = parameter_groups(r)
     first = [
         ("verdict", "1 Verdict per output channel", _verdict_banner(r) + _verdict(r)),
         ("parameters", "2 Identified measurement errors (Table 1)", _parameters(r)),
     ]
     n = 3
+    if segments:
+        first.append(("segments", f"{n} Segments and where the information comes from", _segments(r)))
+        n += 1
     if groups["datum"]:
         first.append(("datum", f"{n} Datum offsets", _datum_table(r, groups["datum"])))
         n += 1
@@ -750,14 +795,29 @@ def render_report(result, *, title: str | None = None, dpi: int | None = None) -
     first.append(("warnings", f"{n} Warnings", _warnings(r)))
     first.append(("summary", f"{n + 1} Run details", _run_details(r)))
     n += 2
-    figures = _figures_section(r, figs)
+    if segments:
+        parts = []
+        for i, (label, seg) in enumerate(zip(result.labels, segments), 1):
+            figs.result = seg
+            parts.append(f"<h3>Segment {i}: {_e(label)}</h3>\n" + _figures_section(seg, figs))
+        figures = "\n".join(parts)
+        figs.result = segments[0]
+    else:
+        figures = _figures_section(r, figs)
     later = [("figures", f"{n} Figures", figures, "")]
+
+    def each(fn):
+        if not segments:
+            return fn(r)
+        return "\n".join(f"<h3>Segment {i}: {_e(label)}</h3>\n" + fn(seg)
+                         for i, (label, seg) in enumerate(zip(result.labels, segments), 1))
+
     appendix = [
-        ("residuals", "A Residual statistics", _residual_stats(r)),
-        ("convergence", "B Convergence history", _convergence(r, figs)),
-        ("samples", "C Samples per channel", _counts(r)),
+        ("residuals", "A Residual statistics", each(_residual_stats)),
+        ("convergence", "B Convergence history", _convergence(segments[0] if segments else r, figs)),
+        ("samples", "C Samples per channel", each(_counts)),
     ]
-    if result.problem.record.onboard_biases is not None:
+    if not segments and result.problem.record.onboard_biases is not None:
         appendix.append(("onboard", "D Onboard estimator biases", _onboard(r, figs)))
     appendix.append(("correlation", f"{'E' if len(appendix) == 4 else 'D'} Correlation of the estimates",
                      _correlation(r)))

@@ -44,7 +44,7 @@ def verdict_table_rows(result) -> tuple[list[str], list[list[str]]]:
         d = _row_decimals(r.display_noise_floor)
         cause = r.cause if isinstance(getattr(r, "cause", None), str) else ""
         verdict = "consistent" if r.consistent else "INCONSISTENT" + (f": {cause}" if cause else "")
-        rows.append([r.channel, r.display_unit, _fixed(r.display_rms, d), _fixed(r.display_noise_floor, d),
+        rows.append([r.channel if "segment" not in v.columns else f"{r.segment}: {r.channel}", r.display_unit, _fixed(r.display_rms, d), _fixed(r.display_noise_floor, d),
                      _fixed(r.ratio, 2), _pvalue(r.whiteness_p), verdict])
     return header, rows
 
