@@ -183,6 +183,20 @@ def test_rows_of_a_flight_with_and_without_a_consistency_verdict():
         assert col in t.columns
 
 
+def test_rows_of_a_flight_checked_in_segments_carry_every_segment_verdict():
+    ok = {"consistent": True, "cause": None}
+    seg = [{"segment": 1, "label": "climb", "consistent": True, "consistency": {"phi": ok, "theta": ok}},
+           {"segment": 2, "label": "turn", "consistent": False,
+            "consistency": {"phi": {"consistent": False, "cause": "phi scale error"}, "theta": ok}}]
+    d = _params({"p.bias": (1e-3, 1e-4)}, meta={"airframe": "A"})
+    d.update(segments=seg, consistent=False)
+    r = fleet_table(flight_rows("s", "s.csv", d)).iloc[0]
+    # phi is inconsistent in one of the two segments, so for the flight; theta in neither
+    assert r["consistent.phi"] == False and r["consistent.theta"] == True  # noqa: E712
+    assert r["consistent"] == False and r["airframe"] == "A"  # noqa: E712
+    assert r["inconsistent_channels"] == "phi (phi scale error, turn)"
+
+
 def test_flight_order_is_by_start_time_then_name():
     rows = []
     for name, start in (("z", "2024-05-02T10:00:00.000000Z"), ("a", "2024-05-03T09:00:00.000000Z"),

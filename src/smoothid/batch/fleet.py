@@ -59,19 +59,27 @@ def _status(params: dict) -> str:
 
 
 def _consistency(params: dict) -> tuple[dict[str, bool], str | None]:
-    """``consistent.<channel>`` values and the text of the inconsistent channels (None: no verdict)."""
-    verdict = params.get("consistency")
-    if not verdict:
+    """``consistent.<channel>`` values and the text of the inconsistent channels (None: no verdict).
+
+    A check of several segments (``"segments"`` in ``parameters.json``) has a verdict per
+    segment: a channel is consistent when it is in every segment that has it, and an
+    inconsistent one is named with the segment's label.
+    """
+    parts = [(None, params["consistency"])] if params.get("consistency") else [
+        (seg.get("label") or f"segment {seg.get('segment')}", seg["consistency"])
+        for seg in params.get("segments") or () if isinstance(seg, dict) and seg.get("consistency")]
+    if not parts:
         return {}, None
     flags, bad = {}, []
-    for ch, v in verdict.items():
-        if not isinstance(v, dict) or v.get("consistent") is None:
-            continue
-        ok = bool(v["consistent"])
-        flags[f"consistent.{ch}"] = ok
-        if not ok:
-            cause = v.get("cause")
-            bad.append(f"{ch} ({cause})" if cause else ch)
+    for label, verdict in parts:
+        for ch, v in verdict.items():
+            if not isinstance(v, dict) or v.get("consistent") is None:
+                continue
+            ok = bool(v["consistent"])
+            flags[f"consistent.{ch}"] = flags.get(f"consistent.{ch}", True) and ok
+            if not ok:
+                why = ", ".join(w for w in (v.get("cause"), label) if w)
+                bad.append(f"{ch} ({why})" if why else ch)
     return flags, "; ".join(bad)
 
 

@@ -305,4 +305,5 @@ class SegmentedResult:
             "consistent": self.consistent, "warnings": list(self.warnings), "segments": segments,
             "timing": {"compile_s": float(e.compile_time), "run_s": float(e.run_time)},
             "truth": dict(self.truth) if self.truth is not None else None, "command": self.command,
+            "meta": dict(self.record.meta),  # the first segment's log (a fleet batch orders flights by it)
         }
