@@ -190,9 +190,78 @@ def _restrict(stats: ParameterStatistics, rows: list[int], names, warnings) -> P
                                stats.condition_number, list(warnings))
 
 
+def _stack(items):
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *items)
+
+
+class _Group:
+    """Segments of one model, free set and shape: a single one runs the kernels as they are;
+    several run them together, vmapped over the segments (one sequential scan whose steps
+    carry every segment, instead of one scan each: the per-step overhead of XLA:CPU is paid
+    once; benchmarks/segments_cost.py)."""
+
+    def __init__(self, segments, members, disc, free, shapes, thetas, x0s, ws):
+        self.members = list(members)
+        first = segments[members[0]]
+        model = first.model
+        self.batched = len(members) > 1
+        if self.batched:
+            self.data = _stack([segments[i].data for i in members])
+            self.weights = _stack([segments[i].weights for i in members])
+            args = (_stack([thetas[i] for i in members]), _stack([x0s[i] for i in members]),
+                    _stack([ws[i] for i in members]), self.data, self.weights)
+            k = len(members)
+            self._sweep = KERNELS.get(("joint-sweep-batch", model, disc, free, shapes, k), lambda: jax.jit(
+                jax.vmap(partial(joint_sweep, model, disc, free))).lower(*args).compile())
+            self._cost = KERNELS.get(("data-cost-batch", model, disc, shapes, k), lambda: jax.jit(
+                jax.vmap(partial(data_cost, model, disc))).lower(*args).compile())
+            self._step = _batched_step
+        else:
+            self.data, self.weights = first.data, first.weights
+            args = (thetas[members[0]], x0s[members[0]], ws[members[0]], first.data, first.weights)
+            self._sweep = KERNELS.get(("joint-sweep", model, disc, free, shapes),
+                                      lambda: joint_sweep.lower(model, disc, free, *args).compile())
+            self._cost = KERNELS.get(("data-cost", model, disc, shapes),
+                                     lambda: data_cost.lower(model, disc, *args).compile())
+            self._step = joint_step
+
+    def _call(self, fn, *lists):
+        if self.batched:
+            out = fn(*[_stack(lst) for lst in lists], self.data, self.weights)
+            return out, [jax.tree_util.tree_map(lambda a, j=j: a[j], out) for j in range(len(self.members))]
+        out = fn(*[lst[0] for lst in lists], self.data, self.weights)
+        return out, [out]
+
+    def sweep(self, thetas, x0s, ws, carries):
+        (out, carry), _ = self._call(self._sweep, thetas, x0s, ws)
+        carries[id(self)] = carry
+        if self.batched:
+            return [jax.tree_util.tree_map(lambda a, j=j: a[j], out) for j in range(len(self.members))]
+        return [out]
+
+    def step(self, carries, d_thetas):
+        d = jnp.asarray(np.stack(d_thetas)) if self.batched else jnp.asarray(d_thetas[0])
+        out = self._step(carries[id(self)], d)
+        if self.batched:
+            return [jax.tree_util.tree_map(lambda a, j=j: a[j], out) for j in range(len(self.members))]
+        return [out]
+
+    def cost(self, thetas, x0s, ws):
+        out, _ = self._call(self._cost, thetas, x0s, ws)
+        return [float(v) for v in np.atleast_1d(np.asarray(out))]
+
+
+_batched_step = jax.jit(jax.vmap(joint_step))
+
+
 def identify_segments(segments: Sequence[JointSegment], per_segment=frozenset(),
-                      options: IdentifyOptions = IdentifyOptions(), progress=None) -> JointSolution:
+                      options: IdentifyOptions = IdentifyOptions(), progress=None, vmap_equal: bool = False
+                      ) -> JointSolution:
     """Identify the parameters shared by ``segments`` (module docstring).
+
+    ``vmap_equal`` runs segments of one model and length together through vmapped kernels;
+    off by default, since on the 2-core machine it was measured no faster and it compiles a
+    kernel per count (benchmarks/segments_cost.py, docs/benchmarks.md).
 
     A parameter held in one segment and estimated in another is estimated where it is free and
     held where it is not; a shared parameter's prior is that of the first segment that
@@ -246,27 +315,33 @@ def identify_segments(segments: Sequence[JointSegment], per_segment=frozenset(),
     thetas = [local(i, theta_g) if len(frees[i]) else thetas[i] for i in range(count)]
 
     t0 = time.perf_counter()
-    sweeps, costs = [], []
+    groups: dict = {}
     for i, s in enumerate(segments):
         shapes = (s.data.N, s.data.z.shape[1], tuple(x0s[i].shape), tuple(ws[i].shape))
-        args = (thetas[i], x0s[i], ws[i], s.data, s.weights)
-        sweeps.append(KERNELS.get(("joint-sweep", s.model, disc, frees[i], shapes),
-                                  lambda s=s, i=i, args=args: joint_sweep.lower(s.model, disc, frees[i], *args).compile()))
-        costs.append(KERNELS.get(("data-cost", s.model, disc, shapes),
-                                 lambda s=s, args=args: data_cost.lower(s.model, disc, *args).compile()))
+        groups.setdefault((s.model, frees[i], shapes) + (() if vmap_equal else (i,)), []).append(i)
+    groups = [_Group(segments, members, disc, frees[members[0]], shapes, thetas, x0s, ws)
+              for (_, _, shapes, *_), members in groups.items()]
     compile_time = time.perf_counter() - t0
 
     def prior(vec):
         d = vec - theta0_g
         return 0.5 * float(d @ Th_g @ d), Th_g @ d
 
+    def each(fn, *lists):
+        """``fn`` of every group on its members' entries of ``lists``, back in segment order."""
+        out = [None] * count
+        for grp in groups:
+            for i, v in zip(grp.members, fn(grp, *[[lst[i] for i in grp.members] for lst in lists])):
+                out[i] = v
+        return out
+
     history, status = [], Status.MAX_ITERATIONS
     it = 0
     sweep_count = 0
     outs = steps = None
     for it in range(options.bfgs.max_iterations + 1):
-        res = [sweeps[i](thetas[i], x0s[i], ws[i], s.data, s.weights) for i, s in enumerate(segments)]
-        outs = [r[0] for r in res]
+        carries = {}
+        outs = each(lambda grp, th, x, w: grp.sweep(th, x, w, carries), thetas, x0s, ws)
         sweep_count += 1
         J_prior, g_prior = prior(theta_g)
         J = sum(float(o["J"]) for o in outs) + J_prior
@@ -281,7 +356,7 @@ def identify_segments(segments: Sequence[JointSegment], per_segment=frozenset(),
             d_theta = -np.linalg.solve(M, g) if K else np.zeros(0)
         except np.linalg.LinAlgError:  # an unidentifiable direction gets no step
             d_theta = -np.linalg.pinv(M, hermitian=True) @ g
-        steps = [joint_step(r[1], jnp.asarray(d_theta[rows[i]])) for i, r in enumerate(res)]
+        steps = each(lambda grp, d: grp.step(carries, d), [d_theta[rows[i]] for i in range(count)])
         pred = sum(float(st["pred_s"]) for st in steps) + 0.5 * float(g @ -d_theta)
         history.append(J)
         if progress:
@@ -297,9 +372,10 @@ def identify_segments(segments: Sequence[JointSegment], per_segment=frozenset(),
         alpha, accepted = 1.0, False
         for _ in range(halvings):
             trial = theta_g + alpha * d_theta
-            J_t = prior(trial)[0] + sum(
-                float(costs[i](local(i, trial), x0s[i] + alpha * steps[i]["dx0"], ws[i] + alpha * steps[i]["dw"],
-                               s.data, s.weights)) for i, s in enumerate(segments))
+            J_t = prior(trial)[0] + sum(each(
+                lambda grp, th, x, w: grp.cost(th, x, w), [local(i, trial) for i in range(count)],
+                [x0s[i] + alpha * steps[i]["dx0"] for i in range(count)],
+                [ws[i] + alpha * steps[i]["dw"] for i in range(count)]))
             if J_t <= J - 1e-4 * pred * (2 * alpha - alpha**2):
                 accepted = True
                 break
