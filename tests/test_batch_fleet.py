@@ -291,8 +291,10 @@ def test_bad_batch_input_is_a_one_line_error_without_a_cluster(tmp_path):
     runner = CliRunner()
     _touch(tmp_path / "logs" / "f.csv", "time,p\n0,0\n")
     bad_cfg = _touch(tmp_path / "bad.toml", "[estimate]\nparameters = 3\n")
+    seg_cfg = _touch(tmp_path / "seg.toml", "[[segments]]\nfile = \"logs/f.csv\"\n")
     for args, needle in ((["batch", str(tmp_path / "nope")], "nope: file or folder not found"),
-                         (["batch", str(tmp_path / "logs"), "--config", str(bad_cfg)], "bad.toml")):
+                         (["batch", str(tmp_path / "logs"), "--config", str(bad_cfg)], "bad.toml"),
+                         (["batch", str(tmp_path / "logs"), "--config", str(seg_cfg)], "remove [[segments]]")):
         res = runner.invoke(app, args + ["--out", str(tmp_path / "out"), "-q"])
         assert res.exit_code == 2, (args, res.exit_code, res.stderr)
         err = res.stderr.strip()

@@ -113,10 +113,16 @@ def _config(config):
     from smoothid.io import Config, load_config
 
     if isinstance(config, Config):
-        return config, None
-    if config is None:
-        return load_config(None), None
-    return load_config(config), Path(config)
+        cfg, path = config, None
+    elif config is None:
+        cfg, path = load_config(None), None
+    else:
+        cfg, path = load_config(config), Path(config)
+    if cfg.segments:  # issue 11: the records of one check; a batch checks every input alone
+        raise InputError(f"{cfg.source}: [[segments]] names the records of one check, but a batch checks each "
+                         "input on its own; remove [[segments]] from the batch's configuration, or run "
+                         "smoothid check with it")
+    return cfg, path
 
 
 def _connect(client, scheduler, workers):
