@@ -33,6 +33,7 @@ from smoothid.methods import METHODS, run_method
 
 from .noise import relaxed_noise
 from .problem import CheckProblem
+from .start import filtered
 
 __all__ = ["identify_check", "MAX_DELAY_PASSES"]
 
@@ -116,6 +117,8 @@ def identify_check(problem: CheckProblem, method: str, options: IdentifyOptions,
     stages of that pass carry the suffix ``" (after noise relaxation)"``."""
     if problem.spec.delays:
         problem = problem.with_delay_bases(problem.delay_bases())
+    if METHODS[method].warm_start:
+        problem = filtered(problem, options.discretization)
     first = run_method(method, problem, options, progress)
     problem, res = _fit_delays(problem, method, options, progress, first, delay_passes)
     relaxations = 0

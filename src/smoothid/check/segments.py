@@ -34,6 +34,7 @@ from smoothid.errors import InputError
 
 from .noise import relaxed_noise
 from .problem import CheckProblem
+from .start import filtered
 from .run import MAX_DATUM_PASSES, MAX_DELAY_PASSES, _new_bases, _new_datums
 
 __all__ = ["SegmentSource", "segment_sources", "per_segment_parameters", "identify_check_segments"]
@@ -150,7 +151,7 @@ def identify_check_segments(problems: Sequence[CheckProblem], per_segment, optio
     :func:`smoothid.check.run.identify_check` (delay re-centring, noise relaxation, datums)
     for segments that share their parameters."""
     problems = [p.with_delay_bases(p.delay_bases()) if p.spec.delays else p for p in problems]
-    sol = _solve(problems, per_segment, options, progress)
+    sol = _solve([filtered(p, options.discretization) for p in problems], per_segment, options, progress)
     problems, sol = _fit_delays(problems, per_segment, options, progress, sol)
     relaxations = 0
     if relax_noise and any(p.levels[c].source == "estimated" for p in problems for c in p.outputs):

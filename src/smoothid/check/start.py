@@ -1,8 +1,16 @@
-"""Where the smoother starts: a guess of the initial state from the first samples.
+"""Where the smoother starts: a guess of the initial state from the first samples, and on
+long records a filtered start.
 
 The initial state is unknown (Eq. 3 with a vanishing ``P0^-1``); a very weak prior about this
 guess (``INITIAL_PRIOR_SIGMA``) keeps states that no channel observes defined without biasing
 the observed ones (docs/decisions.md).
+
+On a long record the first nominal trajectory, the record dead-reckoned with the nominal
+(zero) errors, drifts kilometres from the data, and the iterated smoother spends most of its
+iterations walking back (issue 12: nine on 15 minutes at 50 Hz). From ``LONG_RECORD`` samples
+on, the start is instead :func:`smoothid.engine.start.filtered_start`: an extended Kalman
+filter with the free parameters as constant states, then one linear smoothing about its
+trajectory; it is taken only when its cost is below the dead-reckoned start's.
 """
 
 from __future__ import annotations
@@ -14,7 +22,49 @@ from smoothid.aircraft.frames import body_to_earth
 from smoothid.aircraft.sensors import radar_position
 from smoothid.io import FlightRecord
 
-__all__ = ["INITIAL_PRIOR_SIGMA", "initial_state_guess", "positions_from_record"]
+__all__ = ["INITIAL_PRIOR_SIGMA", "LONG_RECORD", "filtered", "initial_state_guess", "positions_from_record"]
+
+#: Records from this many samples on start from the filter (measured in docs/benchmarks.md).
+LONG_RECORD = 20_000
+#: Prior 1-sigma of a free parameter in the starting filter, in its typical sizes (model
+#: parameters), absolute for output scale factors, in noise levels for output biases.
+FILTER_PRIOR_TYPICALS = 30.0
+FILTER_PRIOR_SCALE = 0.1
+FILTER_PRIOR_NOISES = 20.0
+
+
+def filtered(problem, disc):
+    """``problem`` started from the filter when it is long and starts cold (module docstring)."""
+    if problem.data.N < LONG_RECORD or problem.w is not None:
+        return problem
+    from dataclasses import replace
+
+    import jax.numpy as jnp
+
+    from smoothid.engine.identify import free_indices
+    from smoothid.engine.joint import data_cost
+    from smoothid.engine.start import filtered_start
+
+    model = problem.model
+    names = model.full_parameter_names
+    free = tuple(int(i) for i in free_indices(model, problem.estimate))
+    sigma = []
+    for i in free:
+        if i < model.p:
+            sigma.append(FILTER_PRIOR_TYPICALS * model.parameter_typical[i])
+        elif names[i].endswith(".scale"):
+            sigma.append(FILTER_PRIOR_SCALE)
+        else:
+            sigma.append(FILTER_PRIOR_NOISES * problem.sigma(names[i].rsplit(".", 1)[0]))
+    theta, x0, w = problem.start()
+    th_f, x0_f, w_f = filtered_start(model, disc, free, jnp.asarray(theta), problem.data, problem.weights,
+                                     jnp.asarray(x0), jnp.asarray(sigma))
+    J_cold = float(data_cost(model, disc, jnp.asarray(theta), jnp.asarray(x0), jnp.asarray(w), problem.data,
+                             problem.weights))
+    J_filt = float(data_cost(model, disc, th_f, x0_f, w_f, problem.data, problem.weights))
+    if not J_filt < J_cold:
+        return problem
+    return replace(problem, theta=np.asarray(th_f), x0=np.asarray(x0_f), w=np.asarray(w_f))
 
 #: Standard deviations of the weak initial-state prior: angles (rad), positions (m), velocities (m/s).
 INITIAL_PRIOR_SIGMA = (1.0,) * 3 + (1e5,) * 3 + (1e3,) * 3

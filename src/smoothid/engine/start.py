@@ -1,0 +1,120 @@
+"""A starting trajectory that already follows the measurements: one extended Kalman filter pass
+and one linear smoothing about it.
+
+The iterated smoother of Appendix A starts from a simulation of the model (A1) with zero process
+noise. Over a long record the integration of biased rates and accelerations drifts far from the
+data (kilometres after half an hour), the first linearisation is poor, and many iterations go to
+walking back (issue 12: a cost of 4.7e16 needing nine iterations to reach 8e5). Here:
+
+1. an extended Kalman filter (prior ``P0 = (P0^-1)^-1``, process noise ``Q``, measurement noise
+   ``R``, missing samples skipped) gives a trajectory ``x_bar`` that follows the measurements,
+   though not the dynamics exactly;
+2. the accessory problem (A8) is solved about ``x_bar`` with its *defects*
+   ``d_k = x_bar_{k+1} - f_d(x_bar_k, w = 0)`` as a known forcing (the extra right-hand side of
+   :func:`smoothid.engine.linear.multi_rhs_smooth`): ``dx_{k+1} = A_k dx_k + G_k w_k - d_k``;
+3. its solution ``x0 = x_bar_0 + dx_0`` and noise ``w`` is the start of the iterated smoother:
+   a trajectory of the model (its simulation is exact) and, to first order, the smoothed one.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from .discretize import Discretization
+from .linalg import symmetrize
+from .linear import multi_rhs_smooth
+from .model import Model, wrap_angle
+from .problem import Data, Weights
+from .smoother import discrete_map, linearize, residuals
+
+__all__ = ["filtered_trajectory", "filtered_start"]
+
+
+#: Information floor of the filter's initial covariance: a state without prior starts with a
+#: variance of 1e10, not infinity, so that the first updates do not cancel every digit.
+PRIOR_INFORMATION_FLOOR = 1e-10
+
+
+def _prior_covariance(P0_inv):
+    vals, vecs = jnp.linalg.eigh(symmetrize(P0_inv))
+    return (vecs / jnp.maximum(vals, PRIOR_INFORMATION_FLOOR)) @ vecs.T
+
+
+@partial(jax.jit, static_argnames=("model", "disc", "free"))
+def filtered_trajectory(model: Model, disc: Discretization, free: tuple, theta_full, data: Data, weights: Weights,
+                        x0, theta_sigma):
+    """Extended Kalman filter of the state augmented with the free parameters ``free`` as
+    constants (prior ``theta_sigma`` (k,) about ``theta_full``): ``x_{k|k}`` (N, n) and the
+    parameters ``theta_{N|N}`` (k,) at the end of the record."""
+    f_d = discrete_map(model, disc)
+    idx = jnp.asarray(free, dtype=int)
+    R = 1.0 / weights.R_inv
+    angle = model.angle_mask
+    q = model.q
+    n = model.n + len(free)
+    nx = model.n
+
+    def full(z):
+        return theta_full.at[idx].set(z[nx:]) if len(free) else theta_full
+
+    def update(x, P, z, mask, u, t):
+        def h(x):
+            return model.outputs_with_errors(x[:nx], u, full(x), t)
+
+        H = jnp.where(mask[:, None], jax.jacfwd(h)(x), 0.0)
+        nu = z - h(x)
+        nu = jnp.where(mask, jnp.where(angle, wrap_angle(nu), nu), 0.0)
+        # One vector update (R diagonal, missing rows zeroed with unit variance): a handful of
+        # operations per sample instead of one scalar update per channel.
+        PHt = P @ H.T
+        S = symmetrize(H @ PHt + jnp.diag(jnp.where(mask, R, 1.0)))
+        L = jnp.linalg.cholesky(S)
+        Kt = jax.scipy.linalg.cho_solve((L, True), PHt.T)  # (m, n) = S^-1 H P
+        dx = Kt.T @ nu
+        P = P - PHt @ Kt
+        return x + dx, symmetrize(P)
+
+    def step(carry, inp):
+        x, P = carry
+        u0, u1, t0, dt, z1, m1, t1 = inp
+
+        def fx(x, w):
+            return jnp.concatenate([f_d(x[:nx], u0, u1, w, model.split(full(x))[0], t0, dt), x[nx:]])
+
+        A, G = jax.jacfwd(fx, argnums=(0, 1))(x, jnp.zeros(q))
+        xp, Pp = fx(x, jnp.zeros(q)), symmetrize(A @ P @ A.T + G @ weights.Q @ G.T)
+        xu, Pu = update(xp, Pp, z1, m1, u1, t1)
+        return (xu, Pu), xu
+
+    P0 = jnp.zeros((n, n)).at[:nx, :nx].set(_prior_covariance(weights.P0_inv))
+    P0 = P0.at[nx:, nx:].set(jnp.diag(jnp.square(theta_sigma)))
+    z0 = jnp.concatenate([x0, theta_full[idx]])
+    x_first, P_first = update(z0, P0, data.z[0], data.mask[0], data.u[0], data.t[0])
+    inputs = (data.u[:-1], data.u[1:], data.t[:-1], data.dt, data.z[1:], data.mask[1:], data.t[1:])
+    (x_last, _), xs = lax.scan(step, (x_first, P_first), inputs)
+    return jnp.concatenate([x_first[None, :nx], xs[:, :nx]], axis=0), x_last[nx:]
+
+
+@partial(jax.jit, static_argnames=("model", "disc", "free"))
+def filtered_start(model: Model, disc: Discretization, free: tuple, theta_full, data: Data, weights: Weights, x0,
+                   theta_sigma):
+    """``(theta_full (P,), x0 (n,), w (N-1, q))``: the start of the iterated smoother (module
+    docstring), the free parameters at the filter's final estimate."""
+    f_d = discrete_map(model, disc)
+    xb, th = filtered_trajectory(model, disc, free, theta_full, data, weights, x0, theta_sigma)
+    theta_full = theta_full.at[jnp.asarray(free, dtype=int)].set(th) if len(free) else theta_full
+    theta = model.split(theta_full)[0]
+    w0 = jnp.zeros((data.N - 1, model.q))
+    A, G, H = linearize(model, disc, xb, w0, theta_full, data)
+    x_next = jax.vmap(f_d, in_axes=(0, 0, 0, 0, None, 0, 0))(xb[:-1], data.u[:-1], data.u[1:], w0, theta,
+                                                              data.t[:-1], data.dt)
+    defects = xb[1:] - x_next
+    nu = residuals(model, xb, theta_full, data)
+    Gt = jnp.einsum("kiq,qr->kir", G, weights.Q_sqrt)
+    dX, V, _, _ = multi_rhs_smooth(A, Gt, H, weights.R_inv, weights.P0_inv, -defects[:, :, None], nu[:, :, None],
+                                   (weights.x0 - xb[0])[:, None])
+    return theta_full, xb[0] + dX[0, :, 0], V[:, :, 0] @ weights.Q_sqrt
