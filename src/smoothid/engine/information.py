@@ -36,32 +36,10 @@ import jax.numpy as jnp
 from .discretize import Discretization
 from .model import Model
 from .problem import Data, Weights
-from .linear import gram, multi_rhs_smooth
-from .smoother import SmootherSolution, discrete_map, linearize
+from . import sweep
+from .smoother import SmootherSolution
 
 __all__ = ["profiled_information"]
-
-
-def _parameter_jacobians(model: Model, disc: Discretization, theta_full, free, xs, w, data: Data):
-    """``Ft (N-1, n, k)`` and ``Ht (N, m, k)``: d f_d and d(E h + b) by the free parameters."""
-    f_d = discrete_map(model, disc)
-    free = jnp.asarray(free)
-
-    def with_free(tf):
-        return theta_full.at[free].set(tf)
-
-    def step(x, u0, u1, wk, t, dt, tf):
-        return f_d(x, u0, u1, wk, model.split(with_free(tf))[0], t, dt)
-
-    def out(x, u, t, tf):
-        return model.outputs_with_errors(x, u, with_free(tf), t)
-
-    tf0 = theta_full[free]
-    Ft = jax.vmap(jax.jacfwd(step, argnums=6), in_axes=(0, 0, 0, 0, 0, 0, None))(
-        xs[:-1], data.u[:-1], data.u[1:], w, data.t[:-1], data.dt, tf0
-    )
-    Ht = jax.vmap(jax.jacfwd(out, argnums=3), in_axes=(0, 0, 0, None))(xs, data.u, data.t, tf0)
-    return Ft, jnp.where(data.mask[:, :, None], Ht, 0.0)
 
 
 @partial(jax.jit, static_argnames=("model", "disc", "free"))
@@ -71,13 +49,17 @@ def profiled_information(
     """Gauss-Newton Hessian (k, k) of the profiled cost for the parameters ``free`` (indices).
 
     Includes the parameter prior ``Theta^-1`` restricted to the free parameters.
+
+    One backward pass of :func:`smoothid.engine.sweep.backward` with the ``k`` parameter
+    columns, linearising block by block; the Gram matrix of the optimal residuals is
+    accumulated in the same pass (``Cc``, closed with the initial-state prior), so no forward
+    pass runs and nothing is kept per sample.
     """
-    A, G, H = linearize(model, disc, sol.xs, sol.w, theta_full, data)
-    Ft, Ht = _parameter_jacobians(model, disc, theta_full, free, sol.xs, sol.w, data)
-    Gt = jnp.einsum("kiq,qr->kir", G, weights.Q_sqrt)
-    E0 = jnp.zeros((A.shape[1], len(free)))
-    dX, V, _, _ = multi_rhs_smooth(A, Gt, H, weights.R_inv, weights.P0_inv, Ft, -Ht, E0)
-    M = gram(dX, V, H, weights.R_inv, weights.P0_inv, -Ht, E0)
+    free = tuple(int(i) for i in free)
+    S0, Y0, Cc, _, _ = sweep.backward(model, disc, free, False, theta_full, sol.xs, sol.w, data, weights,
+                                      keep=False, gram=True)
+    E0 = jnp.zeros((model.n, len(free)))
+    M = sweep.gram_from(Cc, S0, Y0, weights.P0_inv, E0)
     idx = jnp.asarray(free)
     M = M + weights.Theta_inv[jnp.ix_(idx, idx)]
     return 0.5 * (M + M.T)

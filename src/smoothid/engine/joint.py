@@ -30,7 +30,7 @@ import numpy as np
 from .discretize import Discretization
 from .gradient import parameter_prior_cost
 from .identify import IdentificationResult, IdentifyOptions, free_indices
-from .linear import gram, multi_rhs_smooth
+from . import sweep
 from .model import Model
 from .problem import Data, Weights
 from .smoother import discrete_map, outputs_along, residuals, rollout, smoothing_cost
@@ -46,60 +46,56 @@ def _total_cost(model, disc, theta_full, x0, w, data, weights):
     return jnp.where(jnp.isfinite(J), J, jnp.inf), xs, nu
 
 
-def _jacobians(model, disc, theta_full, idx, xs, w, data):
-    """A, G, Ft (d f_d by x, w, free theta) and H, Ht (d(E h + b) by x, free theta), each map
-    differentiated once with all its tangents together; missing output rows zeroed."""
-    f_d = discrete_map(model, disc)
-
-    def step(x, wk, tf, u0, u1, t, dt):
-        return f_d(x, u0, u1, wk, model.split(theta_full.at[idx].set(tf))[0], t, dt)
-
-    def out(x, tf, u, t):
-        return model.outputs_with_errors(x, u, theta_full.at[idx].set(tf), t)
-
-    tf0 = theta_full[idx]
-    A, G, Ft = jax.vmap(jax.jacfwd(step, argnums=(0, 1, 2)), in_axes=(0, 0, None, 0, 0, 0, 0))(
-        xs[:-1], w, tf0, data.u[:-1], data.u[1:], data.t[:-1], data.dt
-    )
-    H, Ht = jax.vmap(jax.jacfwd(out, argnums=(0, 1)), in_axes=(0, None, 0, 0))(xs, tf0, data.u, data.t)
-    m = data.mask[:, :, None]
-    return A, G, jnp.where(m, H, 0.0), Ft, jnp.where(m, Ht, 0.0)
-
-
 @partial(jax.jit, static_argnames=("model", "disc", "free", "max_halvings"))
 def _iteration(model: Model, disc: Discretization, free: tuple, max_halvings: int, theta_full, x0, w,
                data: Data, weights: Weights):
-    """One sweep at (theta, x0, w) and a line search along the joint Gauss-Newton step."""
+    """One sweep at (theta, x0, w) and a line search along the joint Gauss-Newton step.
+
+    The backward pass (:func:`smoothid.engine.sweep.backward`) linearises block by block and
+    carries the state column and one column per free parameter; the Gram matrix of their
+    optimal residuals comes out of the same pass (module docstring of ``sweep``), so the
+    parameter step is known before the forward pass, which then carries only two columns:
+    the state problem (for the costates and the predicted decrease) and the combined step
+    ``d_s0 + D d_theta``.
+    """
     idx = jnp.asarray(free)
-    J, xs, nu = _total_cost(model, disc, theta_full, x0, w, data, weights)
-    A, G, H, Ft, Ht = _jacobians(model, disc, theta_full, idx, xs, w, data)
-    Q_sqrt = weights.Q_sqrt
-    Gt = jnp.einsum("kiq,qr->kir", G, Q_sqrt)
-    Gw = jnp.einsum("kiq,kq->ki", G, w)
+    N = data.N
+    n = model.n
     k = len(free)
-    n = A.shape[1]
-    C = jnp.concatenate([-Gw[:, :, None], Ft], axis=2)
-    Rho = jnp.concatenate([nu[:, :, None], -Ht], axis=2)
+    xs = rollout(model, disc, x0, w, theta_full, data)
+    S0, Y0, Cc, nu, st = sweep.backward(model, disc, free, True, theta_full, xs, w, data, weights,
+                                        keep=True, gram=True, keep_y=1)
+    J = smoothing_cost(x0, w, nu, weights) + parameter_prior_cost(theta_full, weights)
+    J = jnp.where(jnp.isfinite(J), J, jnp.inf)
+    Q_sqrt = weights.Q_sqrt
     E0 = jnp.concatenate([(weights.x0 - x0)[:, None], jnp.zeros((n, k))], axis=1)
-    dX, V, S, Y = multi_rhs_smooth(A, Gt, H, weights.R_inv, weights.P0_inv, C, Rho, E0)
-    Gm = gram(dX, V, H, weights.R_inv, weights.P0_inv, Rho, E0)
+    Gm = sweep.gram_from(Cc, S0, Y0, weights.P0_inv, E0)
     Th = weights.Theta_inv[jnp.ix_(idx, idx)]
     M = Gm[1:, 1:] + Th
     M = 0.5 * (M + M.T)
     g = Gm[1:, 0] + (weights.Theta_inv @ (theta_full - weights.theta0))[idx]
     d_theta = -jnp.linalg.solve(M, g)
+    # Forward pass with two columns: the state problem and the combined step d_s0 + D d_theta.
+    coef = jnp.concatenate([jnp.ones(1), d_theta])
+    two = jnp.stack([jnp.eye(k + 1)[0], coef], axis=1)  # (r, 2)
+    dX0 = sweep.initial_correction(S0, Y0, weights.P0_inv, E0) @ two
+    c2 = jnp.einsum("kir,rs->kis", st["c"][: N - 1], two)
+    dX = sweep.forward(st["Phi"][: N - 1], c2, dX0)
+    a2 = jnp.einsum("kqr,rs->kqs", st["a"][: N - 1], two)
+    V = a2 - jnp.einsum("kqj,kjs->kqs", st["KA"][: N - 1], dX[:-1])
     # Predicted decrease: the state part (A8 with theta fixed) plus the parameter part.
     Q_pinv_sqrt = jnp.linalg.pinv(Q_sqrt, hermitian=True)
     v_now = w @ Q_pinv_sqrt
     dv0 = V[:, :, 0] - v_now
-    Hdx0 = jnp.einsum("kmi,ki->km", H, dX[:, :, 0])
+    Hdx0 = sweep.output_jvp(model)(xs.T, dX[:, :, 0].T, data.u.T, data.t, theta_full)[0].T
+    Hdx0 = jnp.where(data.mask, Hdx0, 0.0)
     pred_s = 0.5 * (dX[0, :, 0] @ weights.P0_inv @ dX[0, :, 0] + jnp.sum(dv0 * dv0)
                     + jnp.sum(Hdx0 * Hdx0 * weights.R_inv[None, :]))
     pred = pred_s + 0.5 * g @ (-d_theta)
-    dx0 = dX[0, :, 0] + dX[0, :, 1:] @ d_theta
-    v_new = V[:, :, 0] + jnp.einsum("kqp,p->kq", V[:, :, 1:], d_theta)
-    dw = v_new @ Q_sqrt - w
-    lam = jnp.einsum("kij,kj->ki", S, dX[:, :, 0]) - Y[:, :, 0]  # A18 of the state column
+    dx0 = dX[0, :, 1]
+    dw = V[:, :, 1] @ Q_sqrt - w
+    S = sweep.unpack_symmetric(st["S"][:N], n)
+    lam = jnp.einsum("kij,kj->ki", S, dX[:, :, 0]) - st["Y"][:N, :, 0]  # A18 of the state column
 
     def trial(alpha):
         th = theta_full.at[idx].add(alpha * d_theta)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import lax
 
-from .smoother import _mm, _spd_solve
+from . import sweep
 
 __all__ = ["multi_rhs_smooth", "gram"]
 
@@ -32,42 +32,29 @@ def multi_rhs_smooth(A, Gt, H, R_inv, P0_inv, C, Rho, E0):
 
     Returns ``dX (N, n, r)``, ``V (N-1, q, r)``, ``S (N, n, n)`` and ``Y (N, n, r)`` (so that
     the costates of a column are ``S dX - Y``, A18).
+
+    The time downdate is :func:`smoothid.engine.sweep.downdate`, the step the fused sweeps of
+    the smoother, the joint strategy and the information run; here it acts on Jacobians
+    given for all samples.
     """
+    n, q = A.shape[1], Gt.shape[2]
     HR = H * R_inv[None, :, None]
     info_S = jnp.einsum("kmi,kmj->kij", HR, H)
     info_Y = jnp.einsum("kmi,kmp->kip", HR, Rho)
-    q = Gt.shape[2]
-    n = A.shape[1]
-    eye_q = jnp.eye(q)
+    Bk = jnp.concatenate([A, Gt, C], axis=2)
 
     def backward(carry, inp):
-        S, Y = carry  # S_{k+1/k+1} (n, n), Y_{k+1/k+1} (n, r)
-        A_k, Gt_k, C_k, iS_k, iY_k = inp
-        SGt = _mm(S, Gt_k)
-        P = eye_q + _mm(Gt_k.T, SGt)
-        X = _spd_solve(P, jnp.concatenate([SGt.T, Gt_k.T], axis=1))
-        Kt, MGt = X[:, :n], X[:, n:]  # Mt Gt' S and Mt Gt'
-        S_tilde = S - _mm(SGt, Kt)
-        Y_tilde = Y - _mm(SGt, _mm(MGt, Y))  # (I - Gt Kt)' Y
-        Y_new = _mm(A_k.T, Y_tilde - _mm(S_tilde, C_k)) + iY_k  # A13 with the forcing
-        S_new = _mm(_mm(A_k.T, S_tilde), A_k) + iS_k  # A14, A10
-        S_new = 0.5 * (S_new + S_new.T)
-        return (S_new, Y_new), (S_new, Y_new, Kt, MGt, Y)
+        S_new, Y_new, X, _, _ = sweep.downdate(*carry, *inp, n, q)
+        return (S_new, Y_new), (S_new, Y_new, X)
 
     last = (info_S[-1], info_Y[-1])
-    (S0, Y0), (S_head, Y_head, Kt, MGt, Y_next) = lax.scan(
-        backward, last, (A, Gt, C, info_S[:-1], info_Y[:-1]), reverse=True
-    )
-    dX0 = jnp.linalg.solve(S0 + P0_inv, Y0 + P0_inv @ E0)  # A15
-
-    def forward(dX, inp):
-        A_k, Gt_k, C_k, Kt_k, MGt_k, Yn_k = inp
-        AdX = _mm(A_k, dX) + C_k
-        V = _mm(MGt_k, Yn_k) - _mm(Kt_k, AdX)  # A16
-        return AdX + _mm(Gt_k, V), (dX, V)  # A17
-
-    dX_last, (dX_head, V) = lax.scan(forward, dX0, (A, Gt, C, Kt, MGt, Y_next))
-    dX = jnp.concatenate([dX_head, dX_last[None]], axis=0)
+    (S0, Y0), (S_head, Y_head, X) = lax.scan(backward, last, (Bk, info_S[:-1], info_Y[:-1]), reverse=True)
+    KA, a = X[:, :, :n], X[:, :, n:]
+    dX0 = sweep.initial_correction(S0, Y0, P0_inv, E0)  # A15
+    Phi = A - jnp.einsum("kiq,kqj->kij", Gt, KA)
+    c = C + jnp.einsum("kiq,kqr->kir", Gt, a)
+    dX = sweep.forward(Phi, c, dX0)  # A17
+    V = a - jnp.einsum("kqj,kjr->kqr", KA, dX[:-1])  # A16
     S = jnp.concatenate([S_head, last[0][None]], axis=0)
     Y = jnp.concatenate([Y_head, last[1][None]], axis=0)
     return dX, V, S, Y

@@ -40,6 +40,7 @@ from jax import lax
 from .discretize import Discretization, make_discrete_map
 from .model import Model, wrap_angle
 from .problem import Data, Weights
+from . import sweep
 
 __all__ = [
     "SmootherOptions",
@@ -285,9 +286,35 @@ def accessory_solve(A, G, H, nu, x0, w, weights: Weights):
 
     Returns ``dx0 (n,)``, ``w_new (N-1, q)``, ``dxs (N, n)``, ``lam (N, n)`` and the
     predicted decrease of J, ``1/2 d' H_GN d`` with ``d = (dx0, w_new - w)``.
+
+    The recursion is the one :func:`smooth` runs (:func:`smoothid.engine.sweep.downdate`), here
+    on Jacobians given for all samples: the state problem in terms of the new whitened noise,
+    with forcing ``-G w`` (docs/derivations.md).
     """
-    S, y, Kt, wt_B = _backward_information_filter(A, G, H, nu, w, weights)
-    dx0, w_new, dxs, lam = _forward_smoother(A, G, S, y, Kt, wt_B, x0, w, weights)
+    n, q = A.shape[1], G.shape[2]
+    Gt = jnp.einsum("kiq,qr->kir", G, weights.Q_sqrt)
+    C = -jnp.einsum("kiq,kq->ki", G, w)[:, :, None]
+    HR = H * weights.R_inv[None, :, None]
+    iS = jnp.einsum("kmi,kmj->kij", HR, H)
+    iY = jnp.einsum("kmi,km->ki", HR, nu)[:, :, None]
+    Bk = jnp.concatenate([A, Gt, C], axis=2)
+
+    def step(carry, inp):
+        S_new, Y_new, X, _, _ = sweep.downdate(*carry, *inp, n, q)
+        return (S_new, Y_new), (S_new, Y_new, X)
+
+    last = (iS[-1], iY[-1])
+    (S0, Y0), (S_head, Y_head, X) = lax.scan(step, last, (Bk, iS[:-1], iY[:-1]), reverse=True)
+    S = jnp.concatenate([S_head, last[0][None]], axis=0)
+    Y = jnp.concatenate([Y_head, last[1][None]], axis=0)[:, :, 0]
+    KA, a = X[:, :, :n], X[:, :, n]
+    dx0 = jnp.linalg.solve(S0 + weights.P0_inv, Y0[:, 0] + weights.P0_inv @ (weights.x0 - x0))  # A15
+    Phi = A - jnp.einsum("kiq,kqj->kij", Gt, KA)
+    c = C[:, :, 0] + jnp.einsum("kiq,kq->ki", Gt, a)
+    dxs = sweep.forward(Phi, c[:, :, None], dx0[:, None])[:, :, 0]  # A17
+    wt_new = a - jnp.einsum("kqj,kj->kq", KA, dxs[:-1])  # A16, whitened
+    w_new = wt_new @ weights.Q_sqrt  # back from whitened noise (Q^1/2 symmetric)
+    lam = jnp.einsum("kij,kj->ki", S, dxs) - Y  # A18
     dw = w_new - w
     Hdx = jnp.einsum("kmi,ki->km", H, dxs)
     predicted = 0.5 * (
@@ -296,6 +323,33 @@ def accessory_solve(A, G, H, nu, x0, w, weights: Weights):
         + jnp.sum(Hdx * Hdx * weights.R_inv[None, :])
     )
     return dx0, w_new, dxs, lam, predicted
+
+
+def _sweep_step(model: Model, disc: Discretization, theta_full, data: Data, weights: Weights, x0, xs, w):
+    """Linearise along ``xs`` and solve the accessory problem (A8) in one fused sweep.
+
+    The same solution as ``accessory_solve(*linearize(...), ...)``, computed block by block
+    (:mod:`smoothid.engine.sweep`) without holding any Jacobian for all samples. Returns
+    ``dx0``, ``w_new``, ``lam`` and the predicted decrease.
+    """
+    N = xs.shape[0]
+    S0, Y0, _, _, st = sweep.backward(model, disc, (), True, theta_full, xs, w, data, weights)
+    dX0 = sweep.initial_correction(S0, Y0, weights.P0_inv, (weights.x0 - x0)[:, None])  # A15
+    dxs = sweep.forward(st["Phi"][: N - 1], st["c"][: N - 1], dX0)[:, :, 0]  # A17
+    wt_new = st["a"][: N - 1, :, 0] - jnp.einsum("kqj,kj->kq", st["KA"][: N - 1], dxs[:-1])  # A16
+    w_new = wt_new @ weights.Q_sqrt
+    S = sweep.unpack_symmetric(st["S"][:N], model.n)
+    lam = jnp.einsum("kij,kj->ki", S, dxs) - st["Y"][:N, :, 0]  # A18
+    dw = w_new - w
+    Hdx = sweep.output_jvp(model)(xs.T, dxs.T, data.u.T, data.t, theta_full)[0].T
+    Hdx = jnp.where(data.mask, Hdx, 0.0)
+    dx0 = dX0[:, 0]
+    predicted = 0.5 * (
+        dx0 @ weights.P0_inv @ dx0
+        + jnp.sum((dw @ weights.Q_pinv) * dw)
+        + jnp.sum(Hdx * Hdx * weights.R_inv[None, :])
+    )
+    return dx0, w_new, lam, predicted
 
 
 @partial(jax.jit, static_argnames=("model", "disc", "options"))
@@ -320,20 +374,18 @@ def smooth(
 
     def evaluate(x0, w):
         xs = rollout(model, disc, x0, w, theta_full, data)
-        nu = residuals(model, xs, theta_full, data)
-        J = smoothing_cost(x0, w, nu, weights)
+        J = smoothing_cost(x0, w, residuals(model, xs, theta_full, data), weights)
         J = jnp.where(jnp.isfinite(J), J, jnp.inf)
-        return xs, nu, J
+        return xs, J
 
     tol_r = jnp.where(rtol < 0, options.rtol, rtol)
-    xs0, nu0, J0 = evaluate(x0_start, w_start)
+    xs0, J0 = evaluate(x0_start, w_start)
     n = x0_start.shape[0]
     init = dict(
         it=jnp.array(0),
         x0=x0_start,
         w=w_start,
         xs=xs0,
-        nu=nu0,
         J=J0,
         lam=jnp.zeros((data.N, n)),
         pred=jnp.array(jnp.inf),
@@ -345,8 +397,7 @@ def smooth(
         return jnp.logical_and(~c["done"], c["it"] < options.max_iterations)
 
     def body(c):
-        A, G, H = linearize(model, disc, c["xs"], c["w"], theta_full, data)
-        dx0, w_new, _, lam, pred = accessory_solve(A, G, H, c["nu"], c["x0"], c["w"], weights)
+        dx0, w_new, lam, pred = _sweep_step(model, disc, theta_full, data, weights, c["x0"], c["xs"], c["w"])
         small = pred <= tol_r * c["J"] + options.atol
         dw = w_new - c["w"]
 
@@ -359,21 +410,20 @@ def smooth(
 
         def ls_body(s):
             alpha, j, _, _, _ = s
-            xs_t, nu_t, J_t = trial(alpha)
+            xs_t, J_t = trial(alpha)
             # Armijo on the Gauss-Newton model J - pred (2 alpha - alpha^2)
             ok = J_t <= c["J"] - 1e-4 * pred * (2 * alpha - alpha**2)
-            return (jnp.where(ok, alpha, 0.5 * alpha), j + 1, xs_t, nu_t, ok)
+            return (jnp.where(ok, alpha, 0.5 * alpha), j + 1, xs_t, J_t, ok)
 
         def search(_):
-            s0 = (jnp.array(1.0), jnp.array(0), c["xs"], c["nu"], jnp.array(False))
-            alpha, _, xs_t, nu_t, accepted = lax.while_loop(ls_cond, ls_body, s0)
-            J_t = smoothing_cost(c["x0"] + alpha * dx0, c["w"] + alpha * dw, nu_t, weights)
-            return alpha, xs_t, nu_t, J_t, accepted
+            s0 = (jnp.array(1.0), jnp.array(0), c["xs"], c["J"], jnp.array(False))
+            alpha, _, xs_t, J_t, accepted = lax.while_loop(ls_cond, ls_body, s0)
+            return alpha, xs_t, J_t, accepted
 
         def skip(_):
-            return jnp.array(0.0), c["xs"], c["nu"], c["J"], jnp.array(False)
+            return jnp.array(0.0), c["xs"], c["J"], jnp.array(False)
 
-        alpha, xs_t, nu_t, J_t, accepted = lax.cond(small, skip, search, None)
+        alpha, xs_t, J_t, accepted = lax.cond(small, skip, search, None)
         take = jnp.logical_and(~small, accepted)
         # A failed line search means J cannot be lowered any more in double precision.
         done = jnp.logical_or(small, ~accepted)
@@ -382,7 +432,6 @@ def smooth(
             x0=jnp.where(take, c["x0"] + alpha * dx0, c["x0"]),
             w=jnp.where(take, c["w"] + alpha * dw, c["w"]),
             xs=jnp.where(take, xs_t, c["xs"]),
-            nu=jnp.where(take, nu_t, c["nu"]),
             J=jnp.where(take, J_t, c["J"]),
             lam=lam,
             pred=pred,
@@ -395,7 +444,7 @@ def smooth(
         x0=out["x0"],
         w=out["w"],
         xs=out["xs"],
-        nu=out["nu"],
+        nu=residuals(model, out["xs"], theta_full, data),
         lam=out["lam"],
         J=out["J"],
         predicted_decrease=out["pred"],

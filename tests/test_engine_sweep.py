@@ -1,0 +1,197 @@
+"""The fused sweep and its struct-of-arrays linearisation against the generic path.
+
+Every structural shortcut of the fast engine (``engine/soa.py``, ``engine/sweep.py``) is
+checked here against the plain formulation it replaces: ``jax.vmap(jax.jacfwd(...))`` for the
+Jacobians, :func:`accessory_solve` / :func:`multi_rhs_smooth` on Jacobians held for all
+samples for the sweep, and :func:`gram` of the forward solution for the Gram matrix that the
+backward pass accumulates.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from models import input_signal, pendulum
+
+from smoothid.aircraft.kinematic import kinematic_model
+from smoothid.aircraft.simulate import DEFAULT_RADARS, vsra_case
+from smoothid.engine import soa, sweep
+from smoothid.engine.discretize import Discretization
+from smoothid.engine.linear import gram, multi_rhs_smooth
+from smoothid.engine.problem import make_data, make_weights
+from smoothid.engine.smoother import (
+    _sweep_step,
+    accessory_solve,
+    discrete_map,
+    linearize,
+    residuals,
+    rollout,
+)
+
+DISC = Discretization(substeps=2)
+OUT = ("phi", "theta", "psi", "V", "alpha", "beta", "vn", "ve", "vd", "radar1_range", "radar1_bearing",
+       "radar1_elevation", "radar2_range")
+
+
+@pytest.fixture(scope="module")
+def kinematic():
+    N = 90
+    sim = vsra_case(seed=3, rate_hz=(N - 1) / 20.0, duration=20.0, extra_outputs=("V", "alpha", "beta", "vn", "ve", "vd"))
+    model = kinematic_model(OUT, radars=DEFAULT_RADARS)
+    z = sim.data[list(OUT)].to_numpy().copy()
+    z[::3, 4] = np.nan  # multi-rate and gaps
+    z[7, :] = np.nan
+    data = make_data(sim.time, sim.data[list(model.inputs)].to_numpy(), z)
+    x0 = jnp.asarray(sim.truth_states.iloc[0][list(model.states)].to_numpy(dtype=float))
+    sig_out = [sim.noise.get(c, 0.0) or 0.05 for c in OUT]
+    weights = make_weights(model, R=np.square(sig_out), Q=np.full(6, 1e-3) ** 2, x0=x0, P0_inv=np.full(9, 1e-4))
+    rng = np.random.default_rng(0)
+    theta = model.default_full_parameters()
+    theta = theta.at[1].set(2e-3).at[0].set(1.01)  # p.scale, p.bias away from nominal
+    w = jnp.asarray(1e-3 * rng.normal(size=(N - 1, 6)))
+    xs = rollout(model, DISC, x0 + 0.01, w, theta, data)
+    return model, data, weights, theta, x0, w, xs
+
+
+def _soa(a):
+    return jnp.moveaxis(a, 0, -1)
+
+
+def test_struct_of_arrays_jacobian_equals_vmapped_jacfwd(kinematic):
+    model, data, weights, theta, x0, w, xs = kinematic
+    f_d = discrete_map(model, DISC)
+    free = (1, 3, model.p + 2)  # two model parameters and an output scale factor
+    fd_j, out_j, free_model = sweep._linearisers(model, DISC, free)
+    assert free_model == (1, 3)
+    fm = jnp.asarray(free_model)
+    v = jnp.concatenate([xs[:-1], w, jnp.broadcast_to(theta[fm], (data.N - 1, 2))], axis=1)
+
+    def fd(v, u0, u1, t, dt):
+        return f_d(v[:9], u0, u1, v[9:15], model.split(theta.at[fm].set(v[15:]))[0], t, dt)
+
+    args = (v, data.u[:-1], data.u[1:], data.t[:-1], data.dt)
+    J_ref = jax.vmap(jax.jacfwd(fd))(*args)
+    y_ref = jax.vmap(fd)(*args)
+    y, J = jax.jit(lambda *a: fd_j(*[_soa(x) for x in a], theta))(*args)
+    np.testing.assert_allclose(J, jnp.moveaxis(J_ref, 0, -1), rtol=1e-12, atol=1e-12 * float(jnp.max(jnp.abs(J_ref))))
+    np.testing.assert_allclose(y, y_ref.T, rtol=1e-14)
+
+    fr = jnp.asarray(free)
+    vo = jnp.concatenate([xs, jnp.broadcast_to(theta[fr], (data.N, 3))], axis=1)
+
+    def out(v, u, t):
+        return model.outputs_with_errors(v[:9], u, theta.at[fr].set(v[9:]), t)
+
+    Jo_ref = jax.vmap(jax.jacfwd(out))(vo, data.u, data.t)
+    zero = jnp.int32(0)
+    idx = jnp.arange(data.N, dtype=jnp.int32) + zero
+    yo, Jo = jax.jit(lambda vo, u, t: out_j(vo.T, u.T, t, theta, materialize=lambda a: jnp.take(a, idx, axis=-1)))(
+        vo, data.u, data.t)
+    np.testing.assert_allclose(jnp.moveaxis(Jo, -1, 0), Jo_ref, rtol=1e-12, atol=1e-12 * float(jnp.max(jnp.abs(Jo_ref))))
+
+
+def test_struct_of_arrays_evaluation_covers_any_primitive():
+    """Primitives without a rule of their own go through their batching rule."""
+
+    def f(v, u):
+        s = jnp.sort(v)  # no struct-of-arrays rule: falls back to vmap
+        c = jnp.cumsum(v * u[0])
+        g = jnp.take(v, jnp.array([2, 0]))
+        return jnp.concatenate([s, c, g, jnp.atleast_1d(jnp.linalg.norm(v)), jnp.tanh(v) @ jnp.ones((3, 2))])
+
+    S = jax.ShapeDtypeStruct
+    run = soa.batched(f, (S((3,), float), S((1,), float)), (True, False))
+    rng = np.random.default_rng(1)
+    v = jnp.asarray(rng.normal(size=(3, 11)))
+    u = jnp.array([0.7])
+    (y,) = jax.jit(run)(v, u)
+    np.testing.assert_allclose(y, jax.vmap(f, in_axes=(1, None), out_axes=1)(v, u), rtol=1e-14)
+    jac = soa.jacobian(f, (S((3,), float), S((1,), float)), (True, False))
+    _, J = jax.jit(jac)(v, u)
+    np.testing.assert_allclose(J, jax.vmap(jax.jacfwd(f), in_axes=(1, None), out_axes=2)(v, u), rtol=1e-12, atol=1e-14)
+
+
+def test_fraction_free_solve_equals_a_dense_solve():
+    rng = np.random.default_rng(2)
+    for q in (1, 2, 6):
+        L = rng.normal(size=(q, q))
+        P = np.eye(q) + L @ L.T * 10.0 ** rng.uniform(-3, 4)
+        R = rng.normal(size=(q, 11))
+        X = np.asarray(jax.jit(sweep._spd_solve_ff)(jnp.asarray(P), jnp.asarray(R)))
+        np.testing.assert_allclose(X, np.linalg.solve(P, R), rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("block", [16, 4096])
+def test_fused_sweep_equals_the_accessory_solve_on_held_jacobians(kinematic, monkeypatch, block):
+    """Block by block (several blocks, padding) or in one block: the smoother step of
+    ``accessory_solve(*linearize(...))`` to rounding."""
+    model, data, weights, theta, x0, w, xs = kinematic
+    monkeypatch.setattr(sweep, "BLOCK", block)
+    dx0, w_new, lam, pred = jax.jit(lambda xs, w: _sweep_step(model, DISC, theta, data, weights, x0, xs, w))(xs, w)
+    nu = residuals(model, xs, theta, data)
+    A, G, H = linearize(model, DISC, xs, w, theta, data)
+    dx0_r, w_r, _, lam_r, pred_r = accessory_solve(A, G, H, nu, x0, w, weights)
+    np.testing.assert_allclose(dx0, dx0_r, rtol=1e-9, atol=1e-12 * float(jnp.max(jnp.abs(dx0_r))))
+    np.testing.assert_allclose(w_new, w_r, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(w_r))))
+    np.testing.assert_allclose(lam, lam_r, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(lam_r))))
+    assert float(pred) == pytest.approx(float(pred_r), rel=1e-9)
+
+
+def test_backward_gram_equals_the_gram_of_the_forward_solution(kinematic, monkeypatch):
+    """``Cc`` closed with the prior (no forward pass) equals ``r' r`` of multi_rhs_smooth."""
+    model, data, weights, theta, x0, w, xs = kinematic
+    monkeypatch.setattr(sweep, "BLOCK", 32)
+    free = (1, 5, model.p + 0, model.p + model.m + 3)
+    S0, Y0, Cc, nu, _ = jax.jit(
+        lambda xs, w: sweep.backward(model, DISC, free, True, theta, xs, w, data, weights, keep=False, gram=True)
+    )(xs, w)
+    n, k = 9, len(free)
+    E0 = jnp.concatenate([(weights.x0 - x0)[:, None], jnp.zeros((n, k))], axis=1)
+    M = sweep.gram_from(Cc, S0, Y0, weights.P0_inv, E0)
+
+    # the same columns from Jacobians held for all samples
+    f_d = discrete_map(model, DISC)
+    idx = jnp.asarray(free)
+
+    def step(x, wk, tf, u0, u1, t, dt):
+        return f_d(x, u0, u1, wk, model.split(theta.at[idx].set(tf))[0], t, dt)
+
+    def out(x, tf, u, t):
+        return model.outputs_with_errors(x, u, theta.at[idx].set(tf), t)
+
+    A, G, Ft = jax.vmap(jax.jacfwd(step, argnums=(0, 1, 2)), in_axes=(0, 0, None, 0, 0, 0, 0))(
+        xs[:-1], w, theta[idx], data.u[:-1], data.u[1:], data.t[:-1], data.dt)
+    H, Ht = jax.vmap(jax.jacfwd(out, argnums=(0, 1)), in_axes=(0, None, 0, 0))(xs, theta[idx], data.u, data.t)
+    mk = data.mask[:, :, None]
+    H, Ht = jnp.where(mk, H, 0.0), jnp.where(mk, Ht, 0.0)
+    Gt = jnp.einsum("kiq,qr->kir", G, weights.Q_sqrt)
+    C = jnp.concatenate([-jnp.einsum("kiq,kq->ki", G, w)[:, :, None], Ft], axis=2)
+    Rho = jnp.concatenate([residuals(model, xs, theta, data)[:, :, None], -Ht], axis=2)
+    dX, V, _, _ = multi_rhs_smooth(A, Gt, H, weights.R_inv, weights.P0_inv, C, Rho, E0)
+    M_ref = gram(dX, V, H, weights.R_inv, weights.P0_inv, Rho, E0)
+    scale = np.sqrt(np.outer(np.diag(M_ref), np.diag(M_ref)))
+    np.testing.assert_allclose(M / scale, M_ref / scale, atol=1e-9)
+    # residuals of outputs of up to ~1e4 (radar ranges in m): equal to the rounding of the outputs
+    np.testing.assert_allclose(nu, residuals(model, xs, theta, data), rtol=0, atol=1e-14 * float(jnp.max(jnp.abs(data.z))))
+
+
+def test_fused_sweep_on_a_model_with_a_singular_noise_covariance():
+    """Pendulum with its noise switched off (Q = 0): Gt = 0, the solve has nothing to do."""
+    model = pendulum()
+    N = 40
+    t = np.arange(N) * 0.1
+    rng = np.random.default_rng(4)
+    z = rng.normal(size=(N, 2)) * 0.1 + np.stack([np.sin(t), np.cos(t)], axis=1)
+    data = make_data(t, input_signal(t), z)
+    weights = make_weights(model, R=[0.05**2, 0.05**2], Q=[0.0], x0=[0.5, 0.0], P0_inv=[1.0, 0.0])
+    theta = model.default_full_parameters()
+    x0 = jnp.array([0.4, 0.1])
+    w = jnp.zeros((N - 1, 1))
+    xs = rollout(model, DISC, x0, w, theta, data)
+    dx0, w_new, lam, pred = jax.jit(lambda xs, w: _sweep_step(model, DISC, theta, data, weights, x0, xs, w))(xs, w)
+    A, G, H = linearize(model, DISC, xs, w, theta, data)
+    dx0_r, w_r, _, lam_r, pred_r = accessory_solve(A, G, H, residuals(model, xs, theta, data), x0, w, weights)
+    np.testing.assert_allclose(dx0, dx0_r, rtol=1e-10)
+    np.testing.assert_allclose(lam, lam_r, rtol=1e-9, atol=1e-12)
+    assert np.all(np.asarray(w_new) == 0.0)
+    assert float(pred) == pytest.approx(float(pred_r), rel=1e-10)
