@@ -1,20 +1,33 @@
-"""Speed and memory of the engine at n = 9 states, q = 6 noises, m = 15 outputs.
+"""Speed, memory and compile time of the engine at n = 9 states, q = 6 noises, m = 15 outputs.
 
 For each sample count N the measurement runs in a fresh process (so that peak memory is that
-of one problem) and reports: compile time of one smoother iteration and of the gradient, the
-warm time of one smoother iteration (linearise, backward information filter, forward smoother,
-line-search simulation), its parts, and one costate gradient (Eqs. 6-8), per sample, and the
-peak resident memory. Timings are the best of several warm runs with block_until_ready.
+of one problem) and reports, per sample:
+
+* one smoother iteration (``smooth`` limited to one neighbouring-extremal iteration: simulate
+  and evaluate J, the fused sweep -- linearise, backward information filter, forward
+  smoother -- and one line-search simulation) and its parts: the rollout, the linearisation
+  of the blocks alone, the backward pass (linearisation included) and the forward pass;
+* one joint Gauss-Newton iteration with k = 9 free parameters (the nine VSRA errors), the
+  default method's sweep (``engine/joint.py::_iteration``);
+* one information sweep for the same nine parameters (``profiled_information``);
+* one costate gradient (Eqs. 6-8);
+* compile times of the four kernels, the engine memory of the three sweeps as XLA's buffer
+  assignment reports it (arguments + outputs + temporaries, per sample) and the peak
+  resident memory of the process.
+
+Timings are the best of several warm runs with block_until_ready; the machine's load
+average is recorded with them.
 
     .venv/bin/python benchmarks/engine_speed.py [--sizes 2900 36000 360000] [--write]
 
-``--write`` replaces the engine section of docs/benchmarks.md with the table.
+``--write`` replaces the engine section of docs/benchmarks.md with the tables.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -23,9 +36,10 @@ import time
 OUTPUTS = ("phi", "theta", "psi", "V", "alpha", "beta", "vn", "ve", "vd",
            "radar1_range", "radar1_bearing", "radar1_elevation",
            "radar2_range", "radar2_bearing", "radar2_elevation")
+FREE = ("p.bias", "q.bias", "r.bias", "ax.bias", "ay.bias", "az.bias", "phi.bias", "psi.bias", "phi.scale")
 
 
-def _best(fn, *args, repeats=5):
+def _best(fn, *args, repeats=7):
     import jax
 
     times = []
@@ -36,7 +50,18 @@ def _best(fn, *args, repeats=5):
     return min(times)
 
 
-def measure(N: int) -> dict:
+def _compile(lowered):
+    t0 = time.perf_counter()
+    c = lowered.compile()
+    return c, time.perf_counter() - t0
+
+
+def _memory(compiled, N):
+    ma = compiled.memory_analysis()
+    return (ma.argument_size_in_bytes + ma.output_size_in_bytes + ma.temp_size_in_bytes) / N
+
+
+def measure(N: int, repeats: int) -> dict:
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -44,12 +69,13 @@ def measure(N: int) -> dict:
     import smoothid  # noqa: F401  (x64)
     from smoothid.aircraft.kinematic import kinematic_model
     from smoothid.aircraft.simulate import DEFAULT_RADARS, vsra_case
+    from smoothid.engine import compiler, sweep
     from smoothid.engine.discretize import Discretization
     from smoothid.engine.gradient import profiled_gradient
+    from smoothid.engine.information import profiled_information
+    from smoothid.engine.joint import _iteration
     from smoothid.engine.problem import make_data, make_weights
-    from smoothid.engine.smoother import (
-        SmootherOptions, _backward_information_filter, _forward_smoother, linearize, residuals, rollout, smooth,
-    )
+    from smoothid.engine.smoother import SmootherOptions, rollout, smooth
 
     duration = 145.0
     sim = vsra_case(seed=0, rate_hz=(N - 1) / duration, duration=duration, extra_outputs=("V", "alpha", "beta", "vn", "ve", "vd"))
@@ -62,56 +88,97 @@ def measure(N: int) -> dict:
     weights = make_weights(model, R=np.square(sig_out), Q=np.square(sig_in), x0=x0, P0_inv=np.full(9, 1e-6))
     theta = model.default_full_parameters()
     w = jnp.zeros((N - 1, 6))
+    free = tuple(model.full_parameter_names.index(f) for f in FREE)
+    del sim
 
     one = SmootherOptions(max_iterations=1)
-    t0 = time.perf_counter()
-    smooth_c = smooth.lower(model, disc, one, theta, data, weights, x0, w).compile()
-    compile_smooth = time.perf_counter() - t0
+    smooth_c, t_smooth = _compile(smooth.lower(model, disc, one, theta, data, weights, x0, w))
     sol = smooth_c(theta, data, weights, x0, w)
-    t0 = time.perf_counter()
-    grad_c = profiled_gradient.lower(model, disc, theta, sol, data, weights).compile()
-    compile_grad = time.perf_counter() - t0
+    grad_c, t_grad = _compile(profiled_gradient.lower(model, disc, theta, sol, data, weights))
+    joint_c, t_joint = _compile(_iteration.lower(model, disc, free, one.max_halvings, theta, x0, w, data, weights))
+    info_c, t_info = _compile(profiled_information.lower(model, disc, free, theta, sol, data, weights))
 
-    t_iter = _best(smooth_c, theta, data, weights, x0, w)
-    t_grad = _best(grad_c, theta, sol, data, weights)
-
-    roll = jax.jit(lambda x0, w: rollout(model, disc, x0, w, theta, data))
+    # The parts of the smoother iteration, each compiled on its own with the same code.
+    jit = compiler.jit
+    roll = jit(lambda x0, w: rollout(model, disc, x0, w, theta, data))
     xs = roll(x0, w)
-    lin = jax.jit(lambda xs, w: linearize(model, disc, xs, w, theta, data))
-    A, G, H = lin(xs, w)
-    nu = jax.jit(lambda xs: residuals(model, xs, theta, data))(xs)
-    back = jax.jit(lambda A, G, H, nu, w: _backward_information_filter(A, G, H, nu, w, weights))
-    S, y, K, wB = back(A, G, H, nu, w)
-    fwd = jax.jit(lambda A, G, S, y, K, wB, w: _forward_smoother(A, G, S, y, K, wB, x0, w, weights))
-    fwd(A, G, S, y, K, wB, w)
+    B, nb = sweep.blocking(N)
+
+    def linearise_only(xs, w):
+        index, src = sweep.make_blocks(xs, w, data)
+
+        def one_block(b):
+            pre = sweep._prepare(model, disc, (), True, theta, weights, sweep._block_rows(b, src))
+            return sum(jnp.sum(v) for v in pre.values())
+
+        return jnp.sum(jax.lax.map(one_block, index["block"]))
+
+    lin = jit(linearise_only)
+    back = jit(lambda xs, w: sweep.backward(model, disc, (), True, theta, xs, w, data, weights,
+                                            blocks=sweep.make_blocks(xs, w, data)))
+    S0, Y0, _, _, stored = back(xs, w)
+    out_jvp = sweep.output_jvp(model)
+
+    def forward_only(S0, Y0, stored, xs, w):
+        blocks = sweep.make_blocks(xs, w, data)
+        dX0 = sweep.initial_correction(S0, Y0, weights.P0_inv, (weights.x0 - x0)[:, None])
+
+        def post(blk, stb, dX, acc):
+            dx = dX[:, :, 0]
+            wt = stb["a"][:, :, 0] - jnp.einsum("bqj,bj->bq", stb["KA"], dx)
+            lam = sweep.symmetric_matvec(stb["S"], dx) - stb["Y"][:, :, 0]
+            (Hdx,) = out_jvp(blk["x"], dx.T, blk["u0"], blk["t"], theta)
+            return (wt, lam), acc + jnp.sum(jnp.where(blk["mask"], Hdx, 0.0) ** 2)
+
+        return sweep.forward_blocks(stored, blocks, dX0, post, jnp.zeros(()))
+
+    fwd = jit(forward_only)
     parts = {
-        "rollout": _best(roll, x0, w),
-        "linearize": _best(lin, xs, w),
-        "backward": _best(back, A, G, H, nu, w),
-        "forward": _best(fwd, A, G, S, y, K, wB, w),
+        "rollout": _best(roll, x0, w, repeats=repeats),
+        "linearise": _best(lin, xs, w, repeats=repeats),
+        "backward": _best(back, xs, w, repeats=repeats),
+        "forward": _best(fwd, S0, Y0, stored, xs, w, repeats=repeats),
+    }
+    times = {
+        "iteration": _best(smooth_c, theta, data, weights, x0, w, repeats=repeats),
+        "joint": _best(joint_c, theta, x0, w, data, weights, repeats=repeats),
+        "information": _best(info_c, theta, sol, data, weights, repeats=repeats),
+        "gradient": _best(grad_c, theta, sol, data, weights, repeats=repeats),
     }
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # MiB on Linux
+    us = 1e6 / N
     return {
         "N": N,
-        "compile_smoother_s": compile_smooth,
-        "compile_gradient_s": compile_grad,
-        "iteration_us_per_sample": t_iter / N * 1e6,
-        "gradient_us_per_sample": t_grad / N * 1e6,
-        "parts_us_per_sample": {k: v / N * 1e6 for k, v in parts.items()},
+        "compile_s": {"smoother": t_smooth, "gradient": t_grad, "joint": t_joint, "information": t_info},
+        "us_per_sample": {k: v * us for k, v in times.items()},
+        "parts_us_per_sample": {k: v * us for k, v in parts.items()},
+        "engine_bytes_per_sample": {"smoother": _memory(smooth_c, N), "joint": _memory(joint_c, N),
+                                    "information": _memory(info_c, N)},
         "peak_memory_MiB": peak,
+        "compiler_options": compiler.options(),
+        "load": os.getloadavg(),
     }
 
 
 def table(rows: list[dict]) -> str:
-    head = ("| N | compile smoother + gradient (s) | one smoother iteration (us/sample) | rollout | linearise |"
-            " backward | forward | one gradient (us/sample) | peak memory (MiB) |\n|---|---|---|---|---|---|---|---|---|")
-    lines = [head]
+    head = ("| N | one smoother iteration | rollout | linearise | backward (incl. linearise) | forward |"
+            " joint iteration, k = 9 | information sweep, k = 9 | gradient | load (1 min) |\n"
+            "|---|---|---|---|---|---|---|---|---|---|")
+    lines = ["Warm time per sample (us):", "", head]
     for r in rows:
-        p = r["parts_us_per_sample"]
+        t, p = r["us_per_sample"], r["parts_us_per_sample"]
         lines.append(
-            f"| {r['N']:,} | {r['compile_smoother_s']:.1f} + {r['compile_gradient_s']:.1f} | "
-            f"{r['iteration_us_per_sample']:.2f} | {p['rollout']:.2f} | {p['linearize']:.2f} | {p['backward']:.2f} | "
-            f"{p['forward']:.2f} | {r['gradient_us_per_sample']:.2f} | {r['peak_memory_MiB']:.0f} |"
+            f"| {r['N']:,} | {t['iteration']:.2f} | {p['rollout']:.2f} | {p['linearise']:.2f} | {p['backward']:.2f} | "
+            f"{p['forward']:.2f} | {t['joint']:.2f} | {t['information']:.2f} | {t['gradient']:.2f} | {r['load'][0]:.1f} |"
+        )
+    lines += ["", "Compile time (s) and memory:", "",
+              "| N | compile: smoother / gradient / joint / information (s) | engine memory: smoother / joint /"
+              " information (B per sample) | peak resident memory (MiB) |", "|---|---|---|---|"]
+    for r in rows:
+        c, m = r["compile_s"], r["engine_bytes_per_sample"]
+        lines.append(
+            f"| {r['N']:,} | {c['smoother']:.1f} / {c['gradient']:.1f} / {c['joint']:.1f} / {c['information']:.1f} | "
+            f"{m['smoother']:,.0f} / {m['joint']:,.0f} / {m['information']:,.0f} | {r['peak_memory_MiB']:.0f} |"
         )
     return "\n".join(lines)
 
@@ -119,15 +186,17 @@ def table(rows: list[dict]) -> str:
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=int, nargs="*", default=[2900, 36000, 360000])
+    ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--write", action="store_true")
     args = ap.parse_args()
     if args.one:
-        print(json.dumps(measure(args.one)))
+        print(json.dumps(measure(args.one, args.repeats)))
         return
     rows = []
     for N in args.sizes:
-        out = subprocess.run([sys.executable, __file__, "--one", str(N)], capture_output=True, text=True, check=True)
+        out = subprocess.run([sys.executable, __file__, "--one", str(N), "--repeats", str(args.repeats)],
+                             capture_output=True, text=True, check=True)
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
         print(json.dumps(rows[-1]), flush=True)
     md = table(rows)
@@ -136,6 +205,7 @@ def main():
         from _doc import write_block
 
         write_block("engine-speed", "Engine speed", ".venv/bin/python benchmarks/engine_speed.py --write", md)
+
 
 if __name__ == "__main__":
     main()

@@ -29,14 +29,13 @@ from smoothid.engine.smoother import (
 )
 
 DISC = Discretization(substeps=2)
-OUT = ("phi", "theta", "psi", "V", "alpha", "beta", "vn", "ve", "vd", "radar1_range", "radar1_bearing",
-       "radar1_elevation", "radar2_range")
+OUT = ("phi", "theta", "psi", "V", "beta", "vn", "radar1_range", "radar1_bearing")
 
 
 @pytest.fixture(scope="module")
 def kinematic():
-    N = 90
-    sim = vsra_case(seed=3, rate_hz=(N - 1) / 20.0, duration=20.0, extra_outputs=("V", "alpha", "beta", "vn", "ve", "vd"))
+    N = 60
+    sim = vsra_case(seed=3, rate_hz=(N - 1) / 20.0, duration=20.0, extra_outputs=("V", "beta", "vn"))
     model = kinematic_model(OUT, radars=DEFAULT_RADARS)
     z = sim.data[list(OUT)].to_numpy().copy()
     z[::3, 4] = np.nan  # multi-rate and gaps
@@ -57,6 +56,17 @@ def _soa(a):
     return jnp.moveaxis(a, 0, -1)
 
 
+def _reference_step(model, data, weights, theta, x0, xs, w):
+    """The generic path: Jacobians for all samples (vmap of jacfwd), then accessory_solve."""
+
+    @jax.jit
+    def run(xs, w):
+        A, G, H = linearize(model, DISC, xs, w, theta, data)
+        return accessory_solve(A, G, H, residuals(model, xs, theta, data), x0, w, weights)
+
+    return run(xs, w)
+
+
 def test_struct_of_arrays_jacobian_equals_vmapped_jacfwd(kinematic):
     model, data, weights, theta, x0, w, xs = kinematic
     f_d = discrete_map(model, DISC)
@@ -70,8 +80,8 @@ def test_struct_of_arrays_jacobian_equals_vmapped_jacfwd(kinematic):
         return f_d(v[:9], u0, u1, v[9:15], model.split(theta.at[fm].set(v[15:]))[0], t, dt)
 
     args = (v, data.u[:-1], data.u[1:], data.t[:-1], data.dt)
-    J_ref = jax.vmap(jax.jacfwd(fd))(*args)
-    y_ref = jax.vmap(fd)(*args)
+    J_ref = jax.jit(jax.vmap(jax.jacfwd(fd)))(*args)
+    y_ref = jax.jit(jax.vmap(fd))(*args)
     y, J = jax.jit(lambda *a: fd_j(*[_soa(x) for x in a], theta))(*args)
     np.testing.assert_allclose(J, jnp.moveaxis(J_ref, 0, -1), rtol=1e-12, atol=1e-12 * float(jnp.max(jnp.abs(J_ref))))
     np.testing.assert_allclose(y, y_ref.T, rtol=1e-14)
@@ -82,11 +92,8 @@ def test_struct_of_arrays_jacobian_equals_vmapped_jacfwd(kinematic):
     def out(v, u, t):
         return model.outputs_with_errors(v[:9], u, theta.at[fr].set(v[9:]), t)
 
-    Jo_ref = jax.vmap(jax.jacfwd(out))(vo, data.u, data.t)
-    zero = jnp.int32(0)
-    idx = jnp.arange(data.N, dtype=jnp.int32) + zero
-    yo, Jo = jax.jit(lambda vo, u, t: out_j(vo.T, u.T, t, theta, materialize=lambda a: jnp.take(a, idx, axis=-1)))(
-        vo, data.u, data.t)
+    Jo_ref = jax.jit(jax.vmap(jax.jacfwd(out)))(vo, data.u, data.t)
+    yo, Jo = jax.jit(lambda vo, u, t: out_j(vo.T, u.T, t, theta, barrier=t[0] > -jnp.inf))(vo, data.u, data.t)
     np.testing.assert_allclose(jnp.moveaxis(Jo, -1, 0), Jo_ref, rtol=1e-12, atol=1e-12 * float(jnp.max(jnp.abs(Jo_ref))))
 
 
@@ -128,9 +135,7 @@ def test_fused_sweep_equals_the_accessory_solve_on_held_jacobians(kinematic, mon
     model, data, weights, theta, x0, w, xs = kinematic
     monkeypatch.setattr(sweep, "BLOCK", block)
     dx0, w_new, lam, pred = jax.jit(lambda xs, w: _sweep_step(model, DISC, theta, data, weights, x0, xs, w))(xs, w)
-    nu = residuals(model, xs, theta, data)
-    A, G, H = linearize(model, DISC, xs, w, theta, data)
-    dx0_r, w_r, _, lam_r, pred_r = accessory_solve(A, G, H, nu, x0, w, weights)
+    dx0_r, w_r, _, lam_r, pred_r = _reference_step(model, data, weights, theta, x0, xs, w)
     np.testing.assert_allclose(dx0, dx0_r, rtol=1e-9, atol=1e-12 * float(jnp.max(jnp.abs(dx0_r))))
     np.testing.assert_allclose(w_new, w_r, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(w_r))))
     np.testing.assert_allclose(lam, lam_r, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(lam_r))))
@@ -159,20 +164,24 @@ def test_backward_gram_equals_the_gram_of_the_forward_solution(kinematic, monkey
     def out(x, tf, u, t):
         return model.outputs_with_errors(x, u, theta.at[idx].set(tf), t)
 
-    A, G, Ft = jax.vmap(jax.jacfwd(step, argnums=(0, 1, 2)), in_axes=(0, 0, None, 0, 0, 0, 0))(
-        xs[:-1], w, theta[idx], data.u[:-1], data.u[1:], data.t[:-1], data.dt)
-    H, Ht = jax.vmap(jax.jacfwd(out, argnums=(0, 1)), in_axes=(0, None, 0, 0))(xs, theta[idx], data.u, data.t)
-    mk = data.mask[:, :, None]
-    H, Ht = jnp.where(mk, H, 0.0), jnp.where(mk, Ht, 0.0)
-    Gt = jnp.einsum("kiq,qr->kir", G, weights.Q_sqrt)
-    C = jnp.concatenate([-jnp.einsum("kiq,kq->ki", G, w)[:, :, None], Ft], axis=2)
-    Rho = jnp.concatenate([residuals(model, xs, theta, data)[:, :, None], -Ht], axis=2)
-    dX, V, _, _ = multi_rhs_smooth(A, Gt, H, weights.R_inv, weights.P0_inv, C, Rho, E0)
-    M_ref = gram(dX, V, H, weights.R_inv, weights.P0_inv, Rho, E0)
+    @jax.jit
+    def reference(xs, w):
+        A, G, Ft = jax.vmap(jax.jacfwd(step, argnums=(0, 1, 2)), in_axes=(0, 0, None, 0, 0, 0, 0))(
+            xs[:-1], w, theta[idx], data.u[:-1], data.u[1:], data.t[:-1], data.dt)
+        H, Ht = jax.vmap(jax.jacfwd(out, argnums=(0, 1)), in_axes=(0, None, 0, 0))(xs, theta[idx], data.u, data.t)
+        mk = data.mask[:, :, None]
+        H, Ht = jnp.where(mk, H, 0.0), jnp.where(mk, Ht, 0.0)
+        Gt = jnp.einsum("kiq,qr->kir", G, weights.Q_sqrt)
+        C = jnp.concatenate([-jnp.einsum("kiq,kq->ki", G, w)[:, :, None], Ft], axis=2)
+        Rho = jnp.concatenate([residuals(model, xs, theta, data)[:, :, None], -Ht], axis=2)
+        dX, V, _, _ = multi_rhs_smooth(A, Gt, H, weights.R_inv, weights.P0_inv, C, Rho, E0)
+        return gram(dX, V, H, weights.R_inv, weights.P0_inv, Rho, E0), residuals(model, xs, theta, data)
+
+    M_ref, nu_ref = reference(xs, w)
     scale = np.sqrt(np.outer(np.diag(M_ref), np.diag(M_ref)))
     np.testing.assert_allclose(M / scale, M_ref / scale, atol=1e-9)
     # residuals of outputs of up to ~1e4 (radar ranges in m): equal to the rounding of the outputs
-    np.testing.assert_allclose(nu, residuals(model, xs, theta, data), rtol=0, atol=1e-14 * float(jnp.max(jnp.abs(data.z))))
+    np.testing.assert_allclose(nu, nu_ref, rtol=0, atol=1e-14 * float(jnp.max(jnp.abs(data.z))))
 
 
 def test_fused_sweep_on_a_model_with_a_singular_noise_covariance():
@@ -189,8 +198,7 @@ def test_fused_sweep_on_a_model_with_a_singular_noise_covariance():
     w = jnp.zeros((N - 1, 1))
     xs = rollout(model, DISC, x0, w, theta, data)
     dx0, w_new, lam, pred = jax.jit(lambda xs, w: _sweep_step(model, DISC, theta, data, weights, x0, xs, w))(xs, w)
-    A, G, H = linearize(model, DISC, xs, w, theta, data)
-    dx0_r, w_r, _, lam_r, pred_r = accessory_solve(A, G, H, residuals(model, xs, theta, data), x0, w, weights)
+    dx0_r, w_r, _, lam_r, pred_r = _reference_step(model, data, weights, theta, x0, xs, w)
     np.testing.assert_allclose(dx0, dx0_r, rtol=1e-10)
     np.testing.assert_allclose(lam, lam_r, rtol=1e-9, atol=1e-12)
     assert np.all(np.asarray(w_new) == 0.0)

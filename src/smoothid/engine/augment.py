@@ -36,10 +36,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import compiler, sweep
 from .discretize import Discretization
 from .model import Model
 from .problem import Data, Weights
-from .smoother import SmootherSolution, _backward_information_filter, linearize
+from .smoother import SmootherSolution
 
 __all__ = [
     "augment_with_constant_states",
@@ -205,7 +206,7 @@ def _jacobi_inverse(M):
     return inv_n / jnp.outer(d, d)
 
 
-@partial(jax.jit, static_argnames=("model", "disc"))
+@partial(compiler.jit, static_argnames=("model", "disc"))
 def initial_state_covariance(
     model: Model, disc: Discretization, theta_full, sol: SmootherSolution, data: Data, weights: Weights
 ):
@@ -213,7 +214,7 @@ def initial_state_covariance(
 
     The dynamics and outputs are linearised along the smoothed trajectory (A6, A22) and the
     backward information filter (A9, A10 measurement downdates, A11 to A14 time downdates) is
-    run once; ``S_{0/0}`` is the information about ``x_0`` of all measurements with the process
+    run once (:func:`smoothid.engine.sweep.backward`, block by block, nothing kept per sample); ``S_{0/0}`` is the information about ``x_0`` of all measurements with the process
     noise minimised out, which together with the prior information ``P0^-1`` (the first term of
     Eq. A3) is the Schur complement on ``x_0`` of the Gauss-Newton Hessian of J in
     ``(x_0, w)``. Its inverse is therefore the ``x_0`` block of the inverse of that Hessian;
@@ -223,7 +224,6 @@ def initial_state_covariance(
     The inverse is taken after a diagonal (Jacobi) scaling, so that states of very different
     units (positions in m, gyro biases in rad/s) do not cost accuracy.
     """
-    A, G, H = linearize(model, disc, sol.xs, sol.w, theta_full, data)
-    S, _, _, _ = _backward_information_filter(A, G, H, sol.nu, sol.w, weights)
-    info = S[0] + weights.P0_inv
+    S0, _, _, _, _ = sweep.backward(model, disc, (), True, theta_full, sol.xs, sol.w, data, weights, keep=False)
+    info = S0 + weights.P0_inv
     return _jacobi_inverse(0.5 * (info + info.T))

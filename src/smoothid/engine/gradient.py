@@ -24,6 +24,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from . import compiler
 from .discretize import Discretization
 from .model import Model, wrap_angle
 from .problem import Data, Weights
@@ -38,7 +39,7 @@ def parameter_prior_cost(theta_full, weights: Weights):
     return 0.5 * d @ weights.Theta_inv @ d
 
 
-@partial(jax.jit, static_argnames=("model", "disc"))
+@partial(compiler.jit, static_argnames=("model", "disc"))
 def profiled_gradient(
     model: Model, disc: Discretization, theta_full, sol: SmootherSolution, data: Data, weights: Weights
 ):

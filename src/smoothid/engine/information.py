@@ -36,13 +36,13 @@ import jax.numpy as jnp
 from .discretize import Discretization
 from .model import Model
 from .problem import Data, Weights
-from . import sweep
+from . import compiler, sweep
 from .smoother import SmootherSolution
 
 __all__ = ["profiled_information"]
 
 
-@partial(jax.jit, static_argnames=("model", "disc", "free"))
+@partial(compiler.jit, static_argnames=("model", "disc", "free"))
 def profiled_information(
     model: Model, disc: Discretization, free: tuple, theta_full, sol: SmootherSolution, data: Data, weights: Weights
 ):

@@ -30,7 +30,7 @@ import numpy as np
 from .discretize import Discretization
 from .gradient import parameter_prior_cost
 from .identify import IdentificationResult, IdentifyOptions, free_indices
-from . import sweep
+from . import compiler, sweep
 from .model import Model
 from .problem import Data, Weights
 from .smoother import discrete_map, outputs_along, residuals, rollout, smoothing_cost
@@ -46,7 +46,7 @@ def _total_cost(model, disc, theta_full, x0, w, data, weights):
     return jnp.where(jnp.isfinite(J), J, jnp.inf), xs, nu
 
 
-@partial(jax.jit, static_argnames=("model", "disc", "free", "max_halvings"))
+@partial(compiler.jit, static_argnames=("model", "disc", "free", "max_halvings"))
 def _iteration(model: Model, disc: Discretization, free: tuple, max_halvings: int, theta_full, x0, w,
                data: Data, weights: Weights):
     """One sweep at (theta, x0, w) and a line search along the joint Gauss-Newton step.
@@ -63,8 +63,9 @@ def _iteration(model: Model, disc: Discretization, free: tuple, max_halvings: in
     n = model.n
     k = len(free)
     xs = rollout(model, disc, x0, w, theta_full, data)
+    blocks = sweep.make_blocks(xs, w, data)
     S0, Y0, Cc, nu, st = sweep.backward(model, disc, free, True, theta_full, xs, w, data, weights,
-                                        keep=True, gram=True, keep_y=1)
+                                        keep=True, gram=True, keep_y=1, blocks=blocks)
     J = smoothing_cost(x0, w, nu, weights) + parameter_prior_cost(theta_full, weights)
     J = jnp.where(jnp.isfinite(J), J, jnp.inf)
     Q_sqrt = weights.Q_sqrt
@@ -78,24 +79,28 @@ def _iteration(model: Model, disc: Discretization, free: tuple, max_halvings: in
     # Forward pass with two columns: the state problem and the combined step d_s0 + D d_theta.
     coef = jnp.concatenate([jnp.ones(1), d_theta])
     two = jnp.stack([jnp.eye(k + 1)[0], coef], axis=1)  # (r, 2)
+    st2 = dict(Phi=st["Phi"], c=jnp.einsum("abir,rs->abis", st["c"], two), KA=st["KA"],
+               a=jnp.einsum("abqr,rs->abqs", st["a"], two), S=st["S"], Y=st["Y"])
     dX0 = sweep.initial_correction(S0, Y0, weights.P0_inv, E0) @ two
-    c2 = jnp.einsum("kir,rs->kis", st["c"][: N - 1], two)
-    dX = sweep.forward(st["Phi"][: N - 1], c2, dX0)
-    a2 = jnp.einsum("kqr,rs->kqs", st["a"][: N - 1], two)
-    V = a2 - jnp.einsum("kqj,kjs->kqs", st["KA"][: N - 1], dX[:-1])
-    # Predicted decrease: the state part (A8 with theta fixed) plus the parameter part.
     Q_pinv_sqrt = jnp.linalg.pinv(Q_sqrt, hermitian=True)
-    v_now = w @ Q_pinv_sqrt
-    dv0 = V[:, :, 0] - v_now
-    Hdx0 = sweep.output_jvp(model)(xs.T, dX[:, :, 0].T, data.u.T, data.t, theta_full)[0].T
-    Hdx0 = jnp.where(data.mask, Hdx0, 0.0)
-    pred_s = 0.5 * (dX[0, :, 0] @ weights.P0_inv @ dX[0, :, 0] + jnp.sum(dv0 * dv0)
-                    + jnp.sum(Hdx0 * Hdx0 * weights.R_inv[None, :]))
+    out_jvp = sweep.output_jvp(model)
+
+    def post(blk, stb, dX, acc):
+        V = stb["a"] - jnp.einsum("bqj,bjs->bqs", stb["KA"], dX)  # A16, whitened, both columns
+        lam = sweep.symmetric_matvec(stb["S"], dX[:, :, 0]) - stb["Y"][:, :, 0]  # A18, state column
+        (Hdx,) = out_jvp(blk["x"], dX[:, :, 0].T, blk["u0"], blk["t"], theta_full)
+        Hdx = jnp.where(blk["mask"], Hdx, 0.0)
+        return (V, lam), acc + jnp.sum(Hdx * Hdx * weights.R_inv[:, None])
+
+    (V, lam), hdx2 = sweep.forward_blocks(st2, blocks, dX0, post, jnp.zeros((), xs.dtype))
+    V = sweep.unblock(V, N - 1)
+    lam = sweep.unblock(lam, N)
+    # Predicted decrease: the state part (A8 with theta fixed) plus the parameter part.
+    dv0 = V[:, :, 0] - w @ Q_pinv_sqrt
+    pred_s = 0.5 * (dX0[:, 0] @ weights.P0_inv @ dX0[:, 0] + jnp.sum(dv0 * dv0) + hdx2)
     pred = pred_s + 0.5 * g @ (-d_theta)
-    dx0 = dX[0, :, 1]
+    dx0 = dX0[:, 1]
     dw = V[:, :, 1] @ Q_sqrt - w
-    S = sweep.unpack_symmetric(st["S"][:N], n)
-    lam = jnp.einsum("kij,kj->ki", S, dX[:, :, 0]) - st["Y"][:N, :, 0]  # A18 of the state column
 
     def trial(alpha):
         th = theta_full.at[idx].add(alpha * d_theta)

@@ -39,25 +39,23 @@ def multi_rhs_smooth(A, Gt, H, R_inv, P0_inv, C, Rho, E0):
     """
     n, q = A.shape[1], Gt.shape[2]
     HR = H * R_inv[None, :, None]
-    info_S = jnp.einsum("kmi,kmj->kij", HR, H)
-    info_Y = jnp.einsum("kmi,kmp->kip", HR, Rho)
+    info = jnp.concatenate([jnp.einsum("kmi,kmj->kij", HR, H), jnp.einsum("kmi,kmp->kip", HR, Rho)], axis=2)
     Bk = jnp.concatenate([A, Gt, C], axis=2)
 
-    def backward(carry, inp):
-        S_new, Y_new, X, _, _ = sweep.downdate(*carry, *inp, n, q)
-        return (S_new, Y_new), (S_new, Y_new, X)
+    def backward(SY, inp):
+        SY_new, X, _, _ = sweep.downdate(SY, *inp, n, q)
+        return SY_new, (SY_new, X)
 
-    last = (info_S[-1], info_Y[-1])
-    (S0, Y0), (S_head, Y_head, X) = lax.scan(backward, last, (Bk, info_S[:-1], info_Y[:-1]), reverse=True)
+    SY0, (SY_head, X) = lax.scan(backward, info[-1], (Bk, info[:-1]), reverse=True)
+    S0, Y0 = SY0[:, :n], SY0[:, n:]
     KA, a = X[:, :, :n], X[:, :, n:]
     dX0 = sweep.initial_correction(S0, Y0, P0_inv, E0)  # A15
     Phi = A - jnp.einsum("kiq,kqj->kij", Gt, KA)
     c = C + jnp.einsum("kiq,kqr->kir", Gt, a)
     dX = sweep.forward(Phi, c, dX0)  # A17
     V = a - jnp.einsum("kqj,kjr->kqr", KA, dX[:-1])  # A16
-    S = jnp.concatenate([S_head, last[0][None]], axis=0)
-    Y = jnp.concatenate([Y_head, last[1][None]], axis=0)
-    return dX, V, S, Y
+    SY = jnp.concatenate([SY_head, info[-1][None]], axis=0)
+    return dX, V, SY[:, :, :n], SY[:, :, n:]
 
 
 def gram(dX, V, H, R_inv, P0_inv, Rho, E0):

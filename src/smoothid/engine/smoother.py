@@ -40,7 +40,7 @@ from jax import lax
 from .discretize import Discretization, make_discrete_map
 from .model import Model, wrap_angle
 from .problem import Data, Weights
-from . import sweep
+from . import compiler, soa, sweep
 
 __all__ = [
     "SmootherOptions",
@@ -108,9 +108,23 @@ def discrete_map(model: Model, disc: Discretization):
     return model._cache[key]
 
 
+def _step_map(model: Model, disc: Discretization):
+    """The discrete map for the body of a sequential scan: small products unrolled (soa.py)."""
+    key = ("f_d-step", disc)
+    if key not in model._cache:
+        S_ = jax.ShapeDtypeStruct
+        f64 = jnp.float64
+        n, c, q, p = model.n, model.c, model.q, model.p
+        model._cache[key] = soa.per_sample(
+            discrete_map(model, disc),
+            (S_((n,), f64), S_((c,), f64), S_((c,), f64), S_((q,), f64), S_((p,), f64), S_((), f64), S_((), f64)),
+        )
+    return model._cache[key]
+
+
 def rollout(model: Model, disc: Discretization, x0, w, theta_full, data: Data):
     """Nominal trajectory (A1, A20): ``xs (N, n)`` from ``x0 (n,)`` and ``w (N-1, q)``."""
-    f_d = discrete_map(model, disc)
+    f_d = _step_map(model, disc)
     theta = model.split(theta_full)[0]
 
     def step(x, inp):
@@ -131,7 +145,7 @@ def residuals(model: Model, xs, theta_full, data: Data):
     return jnp.where(data.mask, nu, 0.0)
 
 
-@partial(jax.jit, static_argnames=("model", "true_outputs"))
+@partial(compiler.jit, static_argnames=("model", "true_outputs"))
 def outputs_along(model: Model, xs, u, theta_full, t, true_outputs: bool = False):
     """Model outputs (N, m) along a trajectory: ``E h_m + b``, or ``h_m`` with ``true_outputs``.
 
@@ -295,18 +309,17 @@ def accessory_solve(A, G, H, nu, x0, w, weights: Weights):
     Gt = jnp.einsum("kiq,qr->kir", G, weights.Q_sqrt)
     C = -jnp.einsum("kiq,kq->ki", G, w)[:, :, None]
     HR = H * weights.R_inv[None, :, None]
-    iS = jnp.einsum("kmi,kmj->kij", HR, H)
-    iY = jnp.einsum("kmi,km->ki", HR, nu)[:, :, None]
+    iSY = jnp.concatenate([jnp.einsum("kmi,kmj->kij", HR, H), jnp.einsum("kmi,km->ki", HR, nu)[:, :, None]], axis=2)
     Bk = jnp.concatenate([A, Gt, C], axis=2)
 
-    def step(carry, inp):
-        S_new, Y_new, X, _, _ = sweep.downdate(*carry, *inp, n, q)
-        return (S_new, Y_new), (S_new, Y_new, X)
+    def step(SY, inp):
+        SY_new, X, _, _ = sweep.downdate(SY, *inp, n, q)
+        return SY_new, (SY_new, X)
 
-    last = (iS[-1], iY[-1])
-    (S0, Y0), (S_head, Y_head, X) = lax.scan(step, last, (Bk, iS[:-1], iY[:-1]), reverse=True)
-    S = jnp.concatenate([S_head, last[0][None]], axis=0)
-    Y = jnp.concatenate([Y_head, last[1][None]], axis=0)[:, :, 0]
+    SY0, (SY_head, X) = lax.scan(step, iSY[-1], (Bk, iSY[:-1]), reverse=True)
+    SY = jnp.concatenate([SY_head, iSY[-1][None]], axis=0)
+    S, Y = SY[:, :, :n], SY[:, :, n]
+    S0, Y0 = SY0[:, :n], SY0[:, n:]
     KA, a = X[:, :, :n], X[:, :, n]
     dx0 = jnp.linalg.solve(S0 + weights.P0_inv, Y0[:, 0] + weights.P0_inv @ (weights.x0 - x0))  # A15
     Phi = A - jnp.einsum("kiq,kqj->kij", Gt, KA)
@@ -333,26 +346,29 @@ def _sweep_step(model: Model, disc: Discretization, theta_full, data: Data, weig
     ``dx0``, ``w_new``, ``lam`` and the predicted decrease.
     """
     N = xs.shape[0]
-    S0, Y0, _, _, st = sweep.backward(model, disc, (), True, theta_full, xs, w, data, weights)
+    blocks = sweep.make_blocks(xs, w, data)
+    S0, Y0, _, _, st = sweep.backward(model, disc, (), True, theta_full, xs, w, data, weights, blocks=blocks)
     dX0 = sweep.initial_correction(S0, Y0, weights.P0_inv, (weights.x0 - x0)[:, None])  # A15
-    dxs = sweep.forward(st["Phi"][: N - 1], st["c"][: N - 1], dX0)[:, :, 0]  # A17
-    wt_new = st["a"][: N - 1, :, 0] - jnp.einsum("kqj,kj->kq", st["KA"][: N - 1], dxs[:-1])  # A16
-    w_new = wt_new @ weights.Q_sqrt
-    S = sweep.unpack_symmetric(st["S"][:N], model.n)
-    lam = jnp.einsum("kij,kj->ki", S, dxs) - st["Y"][:N, :, 0]  # A18
+    out_jvp = sweep.output_jvp(model)
+
+    def post(blk, stb, dX, acc):
+        dx = dX[:, :, 0]
+        wt_new = stb["a"][:, :, 0] - jnp.einsum("bqj,bj->bq", stb["KA"], dx)  # A16, whitened
+        lam = sweep.symmetric_matvec(stb["S"], dx) - stb["Y"][:, :, 0]  # A18
+        (Hdx,) = out_jvp(blk["x"], dx.T, blk["u0"], blk["t"], theta_full)
+        Hdx = jnp.where(blk["mask"], Hdx, 0.0)
+        return (wt_new, lam), acc + jnp.sum(Hdx * Hdx * weights.R_inv[:, None])
+
+    (wt_new, lam), hdx2 = sweep.forward_blocks(st, blocks, dX0, post, jnp.zeros((), xs.dtype))
+    w_new = sweep.unblock(wt_new, N - 1) @ weights.Q_sqrt  # back from whitened noise
+    lam = sweep.unblock(lam, N)
     dw = w_new - w
-    Hdx = sweep.output_jvp(model)(xs.T, dxs.T, data.u.T, data.t, theta_full)[0].T
-    Hdx = jnp.where(data.mask, Hdx, 0.0)
     dx0 = dX0[:, 0]
-    predicted = 0.5 * (
-        dx0 @ weights.P0_inv @ dx0
-        + jnp.sum((dw @ weights.Q_pinv) * dw)
-        + jnp.sum(Hdx * Hdx * weights.R_inv[None, :])
-    )
+    predicted = 0.5 * (dx0 @ weights.P0_inv @ dx0 + jnp.sum((dw @ weights.Q_pinv) * dw) + hdx2)
     return dx0, w_new, lam, predicted
 
 
-@partial(jax.jit, static_argnames=("model", "disc", "options"))
+@partial(compiler.jit, static_argnames=("model", "disc", "options"))
 def smooth(
     model: Model,
     disc: Discretization,

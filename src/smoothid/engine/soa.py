@@ -10,7 +10,7 @@ that they are recomputed for every tangent (docs/benchmarks.md).
 This module evaluates the jaxpr of a per-sample function itself, with every value carrying two
 trailing batch axes ``(tangent, sample)``: the per-sample shapes stay in front, so concatenates,
 slices and transposes only move whole rows of samples, every arithmetic operation runs along
-the contiguous sample axis, and small ``dot_general``\\ s become unrolled multiply-adds that fuse
+the contiguous sample axis, and small dot_generals become unrolled multiply-adds that fuse
 with their neighbours. A batch axis of size one broadcasts. :func:`jacobian` linearises a
 function once per sample (``jax.linearize``), materialises the primal residuals so that no
 transcendental function is evaluated more than once per sample, and pushes the identity basis
@@ -26,6 +26,7 @@ to rounding.
 
 from __future__ import annotations
 
+import collections
 from typing import Callable, Sequence
 
 import jax
@@ -34,7 +35,7 @@ import numpy as np
 from jax import lax
 from jax.extend.core import Literal
 
-__all__ = ["evaluate", "batched", "jacobian", "mm", "mtm", "mmt"]
+__all__ = ["evaluate", "batched", "per_sample", "jacobian", "mm", "mtm", "mmt"]
 
 _ELEMENTWISE = frozenset(
     """add sub mul div neg sin cos tan asin acos atan atan2 sinh cosh tanh asinh acosh atanh
@@ -55,6 +56,9 @@ _REDUCE = {
     "reduce_and": jnp.all, "reduce_or": jnp.any,
 }
 _UNROLL = 32  # contractions up to this length become unrolled multiply-adds
+#: primitives evaluated through their batching rule (no struct-of-arrays rule), by name:
+#: a diagnostic for models whose linearisation is slower than expected
+FALLBACKS: collections.Counter = collections.Counter()
 
 
 def _lift(x):
@@ -102,11 +106,13 @@ def _dot_general(L, R, dimension_numbers, out_dtype):
     return out if out_dtype is None else out.astype(out_dtype)
 
 
-def evaluate(jaxpr, consts, args) -> list:
+def evaluate(jaxpr, consts, args, unroll_dots: bool = False) -> list:
     """Evaluate ``jaxpr`` (per-sample shapes) on values with two trailing batch axes.
 
     ``args`` and the results have the per-sample shape of the jaxpr's variables followed by
-    ``(T, B)``, where either size may be one (broadcast). Constants are unbatched.
+    ``(T, B)``, where either size may be one (broadcast). Constants are unbatched. With
+    ``unroll_dots``, small dot_generals become multiply-adds even on unbatched values
+    (for code inside a sequential loop, where a library call per product is the cost).
     """
     env = {}
 
@@ -123,7 +129,12 @@ def evaluate(jaxpr, consts, args) -> list:
         p = eqn.params
         if name in _CALLS:
             sub = p[_CALLS[name]]
-            res = evaluate(sub.jaxpr, sub.consts, ins) if hasattr(sub, "jaxpr") else evaluate(sub, (), ins)
+            if hasattr(sub, "jaxpr"):
+                res = evaluate(sub.jaxpr, sub.consts, ins, unroll_dots)
+            else:
+                res = evaluate(sub, (), ins, unroll_dots)
+        elif name == "dot_general" and unroll_dots:
+            res = [_dot_general(ins[0], ins[1], p["dimension_numbers"], p.get("preferred_element_type"))]
         elif all(v.shape[-2:] == (1, 1) for v in ins):
             out = eqn.primitive.bind(*[v.reshape(v.shape[:-2]) for v in ins], **eqn.primitive.get_bind_params(p))
             res = [_lift(x) for x in (out if eqn.primitive.multiple_results else [out])]
@@ -168,6 +179,7 @@ def evaluate(jaxpr, consts, args) -> list:
             res = [_dot_general(ins[0], ins[1], p["dimension_numbers"], p.get("preferred_element_type"))]
         else:
             # Any other primitive: its own batching rule, batch axes moved to the front.
+            FALLBACKS[name] += 1
             bind_params = eqn.primitive.get_bind_params(p)
             tb = _tb(ins)
             ops = [jnp.moveaxis(_full(v, v.shape[:-2], tb), (-2, -1), (0, 1)) for v in ins]
@@ -180,6 +192,19 @@ def evaluate(jaxpr, consts, args) -> list:
         for o, r in zip(eqn.outvars, res):
             env[o] = r
     return [read(v) for v in jaxpr.outvars]
+
+
+def materialize(barrier, values):
+    """``values`` (a pytree of arrays), computed once and stored before any use.
+
+    XLA fuses cheap producers into every consumer: a primal residual such as ``cos(phi)``,
+    broadcast along the tangent axis, would be recomputed for every tangent and every
+    element (measured: 135 times per sample and RK4 stage). Passing the values through a
+    conditional, on a predicate that is always true at run time but not known to the
+    compiler (``barrier``, e.g. ``block_index >= 0``), makes them the outputs of one kernel
+    boundary, without a copy per value.
+    """
+    return lax.cond(barrier, lambda v: v, lambda v: jax.tree_util.tree_map(jnp.zeros_like, v), values)
 
 
 def _spec(x):
@@ -212,14 +237,31 @@ def batched(fun: Callable, example: Sequence, batched_flags: Sequence[bool]) -> 
     return run
 
 
+def per_sample(fun: Callable, example: Sequence) -> Callable:
+    """``fun`` on one sample with its small dot_generals unrolled into multiply-adds.
+
+    For the body of a sequential scan (the rollout): there a matrix-vector product of size
+    3 is one library call and one kernel boundary; as multiply-adds it fuses with the
+    arithmetic around it. Same arithmetic otherwise.
+    """
+    closed = jax.make_jaxpr(fun)(*example)
+    tree = jax.tree_util.tree_structure(jax.eval_shape(fun, *example))
+
+    def run(*args):
+        outs = evaluate(closed.jaxpr, closed.consts, [_lift(a) for a in args], unroll_dots=True)
+        return jax.tree_util.tree_unflatten(tree, [o.reshape(o.shape[:-2]) for o in outs])
+
+    return run
+
+
 def jacobian(fun: Callable, example: Sequence, batched_flags: Sequence[bool]) -> Callable:
     """Value and forward-mode Jacobian of ``fun(v, *rest)`` with respect to the vector ``v``.
 
     Returns ``run(v, *rest, materialize=None) -> (y, J)`` on struct-of-arrays data: ``v`` is
     ``(d, B)`` (``batched_flags[0]`` must be True), ``y`` is ``(m, B)`` and ``J`` is
-    ``(m, d, B)``. ``materialize``, if given, is applied to every primal residual with a sample
-    axis; it must return its argument unchanged but stop XLA from fusing the residual's
-    computation into its consumers (see :func:`smoothid.engine.sweep`).
+    ``(m, d, B)``. ``barrier``, a traced boolean that is true at run time, materialises the
+    primal residuals and the Jacobian (:func:`materialize`): without it XLA recomputes the
+    residuals in every tangent that uses them.
     """
     if not batched_flags[0]:
         raise ValueError("the differentiated argument must be batched")
@@ -239,18 +281,18 @@ def jacobian(fun: Callable, example: Sequence, batched_flags: Sequence[bool]) ->
     )
     d = int(np.shape(example[0])[0])
 
-    def run(v, *rest, materialize=None):
+    def run(v, *rest, barrier=None):
         outs = evaluate(primal.jaxpr, primal.consts, _inputs((v,) + tuple(rest), batched_flags))
         y, leaves = outs[0], outs[1:]
-        if materialize is not None:
-            leaves = [materialize(x) if x.shape[-1] > 1 else x for x in leaves]
+        B = v.shape[-1]
+        if barrier is not None:
+            y, leaves = materialize(barrier, (y, list(leaves)))
         basis = jnp.eye(d, dtype=v.dtype).reshape(d, d, 1)
         (J,) = evaluate(linear.jaxpr, linear.consts, list(leaves) + [basis])
-        B = v.shape[-1]
         y = _full(y, y.shape[:-2], (1, B))[..., 0, :]
         J = _full(J, J.shape[:-2], (d, B))
-        if materialize is not None:
-            y, J = materialize(y), materialize(J)
+        if barrier is not None:
+            J = materialize(barrier, J)
         return y, J
 
     return run

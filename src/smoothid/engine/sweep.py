@@ -51,7 +51,7 @@ from .discretize import Discretization
 from .model import Model, wrap_angle
 from .problem import Data, Weights
 
-__all__ = ["BLOCK", "blocking", "backward", "forward", "output_jvp"]
+__all__ = ["BLOCK", "blocking", "make_blocks", "backward", "forward", "forward_blocks", "output_jvp"]
 
 #: samples per block: the block's linearisation (Jacobians, products, tangents) stays in cache
 BLOCK = 512
@@ -65,23 +65,28 @@ def blocking(N: int) -> tuple[int, int]:
 
 
 def _spd_solve_ff(P, R):
-    """``P^-1 R`` for a small SPD ``P`` (eigenvalues >= 1) by fraction-free Gauss-Jordan.
-
-    Every elimination step is a single element-wise update of the augmented matrix (no
-    division), so XLA fuses several steps into one kernel; the pivots are divided out once at
-    the end. For an SPD matrix no pivoting is needed (the pivots are the positive ratios of
-    leading principal minors); with eigenvalues of at least one the products stay far from
-    overflow.
-    """
+    """``P^-1 R`` for a small SPD ``P`` (eigenvalues >= 1) by fraction-free Gauss-Jordan."""
     q = P.shape[0]
     if q == 0:
         return jnp.zeros_like(R)
-    M = jnp.concatenate([P, R], axis=1)
+    num, piv = _gauss_jordan(jnp.concatenate([P, R], axis=1), q)
+    return num / piv[:, None]
+
+
+def _gauss_jordan(M, q):
+    """Fraction-free Gauss-Jordan elimination of the SPD block ``M[:, :q]`` of ``M (q, q + p)``.
+
+    Returns the numerators ``(q, p)`` and the pivots ``(q,)``: ``M[:, :q]^-1 M[:, q:]`` is
+    their ratio row by row. Every elimination step is a single element-wise update of the
+    augmented matrix (no division), so XLA fuses several steps into one kernel. For an SPD
+    matrix no pivoting is needed (the pivots are ratios of leading principal minors, all
+    positive); with eigenvalues of at least one the products stay far from overflow.
+    """
     rows = jnp.arange(q)[:, None]
     for k in range(q):
         update = M[k, k] * M - M[:, k : k + 1] * M[k : k + 1, :]
         M = jnp.where(rows == k, M, update)
-    return M[:, q:] / jnp.diagonal(M[:, :q])[:, None]
+    return M[:, q:], jnp.diagonal(M[:, :q])
 
 
 def _mm(a, b):
@@ -94,30 +99,61 @@ def _mtm(a, b):
     return jnp.sum(a[:, :, None] * b[:, None, :], axis=0)
 
 
-def downdate(S, Y, Bk, iS, iY, n: int, q: int):
+def downdate(SY, Bk, iSY, n: int, q: int):
     """One time downdate (A11 to A14, with forcing) and measurement downdate (A9, A10).
 
-    ``S`` (n, n), ``Y`` (n, r) at ``k+1``; ``Bk = [A | Gt | C]`` (n, n + q + r) of transition
-    ``k``; ``iS``, ``iY`` the measurement information of sample ``k``. Returns ``S_k``, ``Y_k``
-    and ``X = P^-1 [Gt' S A | Gt' Yc]`` (q, n + r), plus ``Yc = Y - S C`` and ``S C``.
+    ``SY = [S | Y]`` (n, n + r) at ``k+1``; ``Bk = [A | Gt | C]`` (n, n + q + r) of transition
+    ``k``; ``iSY = [H'R^-1 H | H'R^-1 rho]`` of sample ``k``. Returns ``[S_k | Y_k]`` and
+    ``X = P^-1 [Gt' S A | Gt' Yc]`` (q, n + r) with ``P = I + Gt' S Gt`` (the gains ``K A``
+    and ``a`` of the forward pass), plus ``Yc = Y - S C`` and ``S C`` (n, r).
+
+    With ``M1 = S [A | Gt | C]`` and ``M2 = [A | Gt]' [S Gt | S A | Yc]``:
+    ``S_k = A'SA - (Gt'SA)' X_A + iS`` and ``Y_k = A'Yc - (Gt'SA)' X_Y + iY`` -- the bracket of
+    A13 with the forcing, ``Yc``, and A14 in the whitened noise. About eight XLA kernels.
     """
-    r = Y.shape[1]
+    r = SY.shape[1] - n
+    S, Y = SY[:, :n], SY[:, n:]
     M1 = _mm(S, Bk)
     SA, SG, SC = M1[:, :n], M1[:, n : n + q], M1[:, n + q :]
     Yc = Y - SC
-    M2 = _mtm(Bk[:, : n + q], jnp.concatenate([SA, Yc, SG], axis=1))
-    GtSA, GtYc = M2[n:, :n], M2[n:, n : n + r]
-    P = jnp.eye(q, dtype=S.dtype) + M2[n:, n + r :]
-    X = _spd_solve_ff(P, jnp.concatenate([GtSA, GtYc], axis=1))
-    corr = _mtm(GtSA, X)
-    T = M2[:n, :n] - corr[:, :n]
-    S_new = 0.5 * (T + T.T) + iS
-    Y_new = M2[:n, n : n + r] - corr[:, n:] + iY
-    return S_new, Y_new, X, Yc, SC
+    M2 = _mtm(Bk[:, : n + q], jnp.concatenate([SG, SA, Yc], axis=1))  # rows n: [Gt'SGt | Gt'SA | Gt'Yc]
+    if q:
+        eye = jnp.concatenate([jnp.eye(q, dtype=S.dtype), jnp.zeros((q, n + r), S.dtype)], axis=1)
+        num, piv = _gauss_jordan(M2[n:] + eye, q)
+        corr = _mtm(M2[n:, q : q + n] / piv[:, None], num)
+        X = num / piv[:, None]
+    else:
+        corr = jnp.zeros((n, n + r), S.dtype)
+        X = jnp.zeros((0, n + r), S.dtype)
+    T = M2[:n, q:] - corr + iSY
+    Ts = T[:, :n]
+    SY_new = jnp.concatenate([0.5 * (Ts + Ts.T), T[:, n:]], axis=1)
+    return SY_new, X, Yc, SC
 
 
 # ------------------------------------------------------------------------------------------
 # Linearisation of a block, struct-of-arrays (samples last)
+
+
+def _with_values(theta, idx, values):
+    """``theta`` with ``theta[idx] = values`` (static indices), by slices and a concatenate.
+
+    The same values as ``theta.at[idx].set(values)``, without a scatter: a scatter has no
+    struct-of-arrays rule and would fall back to its batching rule (transposes) in soa.py.
+    """
+    if len(idx) == 0:
+        return theta
+    order = np.argsort(idx)
+    pieces, start = [], 0
+    for j in order:
+        i = int(idx[j])
+        if i > start:
+            pieces.append(theta[start:i])
+        pieces.append(values[j : j + 1])
+        start = i + 1
+    if start < theta.shape[0]:
+        pieces.append(theta[start:])
+    return jnp.concatenate(pieces)
 
 
 def _linearisers(model: Model, disc: Discretization, free: tuple):
@@ -139,12 +175,11 @@ def _linearisers(model: Model, disc: Discretization, free: tuple):
     fr = np.asarray(free, dtype=int)
 
     def fd(v, u0, u1, t, dt, theta_full):
-        th = theta_full.at[fm].set(v[n + q :]) if len(fm) else theta_full
+        th = _with_values(theta_full, fm, v[n + q :])
         return f_d(v[:n], u0, u1, v[n : n + q], model.split(th)[0], t, dt)
 
     def out(v, u, t, theta_full):
-        th = theta_full.at[fr].set(v[n:]) if len(fr) else theta_full
-        return model.outputs_with_errors(v[:n], u, th, t)
+        return model.outputs_with_errors(v[:n], u, _with_values(theta_full, fr, v[n:]), t)
 
     P_full = len(model.full_parameter_names)
     S_ = jax.ShapeDtypeStruct
@@ -182,40 +217,42 @@ def output_jvp(model: Model):
 
 
 def _blocks(xs, w, data: Data, B: int, nb: int):
-    """Padded struct-of-arrays block inputs, each with a leading block axis.
+    """Per-block view of the inputs: the arrays themselves and the block indices.
 
     Sample ``k`` carries transition ``k -> k+1``; the transitions from ``N-1`` on are padding
-    (``dt = 0``, treated as the identity) and samples from ``N`` on have no measurement.
+    (``dt = 0``, treated as the identity) and samples from ``N`` on have no measurement. The
+    block's rows are gathered inside the block loop (:func:`_block_rows`), so no padded or
+    transposed copy of the data is made for all samples.
     """
-    N = xs.shape[0]
-    Np = B * nb
-    pad = Np - N
+    return dict(block=jnp.arange(nb, dtype=jnp.int32)), dict(xs=xs, w=w, u=data.u, t=data.t, dt=data.dt,
+                                                              z=data.z, mask=data.mask, B=B)
 
-    def rows(a, fill=None):
-        if pad == 0:
-            return a
-        tail = jnp.repeat(a[-1:], pad, axis=0) if fill is None else jnp.full((pad,) + a.shape[1:], fill, a.dtype)
-        return jnp.concatenate([a, tail], axis=0)
 
-    def soa_blocks(a):  # (Np, ...) -> (nb, ..., B)
-        a = a.reshape((nb, B) + a.shape[1:])
-        return jnp.moveaxis(a, 1, -1)
+def _block_rows(b, src):
+    """Struct-of-arrays inputs (sample axis last) of block ``b``."""
+    B = src["B"]
+    N = src["xs"].shape[0]
+    k = b * B + jnp.arange(B, dtype=jnp.int32)
+    kc = jnp.minimum(k, N - 1)
+    k1 = jnp.minimum(k + 1, N - 1)
+    kt = jnp.minimum(k, N - 2)
+    moving = k < N - 1
+    present = k < N
 
-    u1 = jnp.concatenate([data.u[1:], data.u[-1:]], axis=0)
-    w_full = jnp.concatenate([w, jnp.zeros((1, w.shape[1]), w.dtype)], axis=0)
-    dt_full = jnp.concatenate([data.dt, jnp.zeros((1,), data.dt.dtype)], axis=0)
-    k = jnp.arange(Np)
+    def rows(a, i):
+        return jnp.moveaxis(jnp.take(a, i, axis=0), 0, -1)
+
     return dict(
-        x=soa_blocks(rows(xs)),
-        w=soa_blocks(rows(w_full, 0.0)),
-        u0=soa_blocks(rows(data.u)),
-        u1=soa_blocks(rows(u1)),
-        t=soa_blocks(rows(data.t)),
-        dt=soa_blocks(rows(dt_full, 0.0)),
-        z=soa_blocks(rows(data.z, 0.0)),
-        mask=soa_blocks(rows(data.mask, False)),
-        moving=soa_blocks(k < N - 1),
-        block=jnp.arange(nb, dtype=jnp.int32),
+        x=rows(src["xs"], kc),
+        w=jnp.where(moving[None, :], rows(src["w"], kt), 0.0),
+        u0=rows(src["u"], kc),
+        u1=rows(src["u"], k1),
+        t=rows(src["t"], kc),
+        dt=jnp.where(moving, rows(src["dt"], kt), 0.0),
+        z=rows(src["z"], kc),
+        mask=jnp.logical_and(rows(src["mask"], kc), present[None, :]),
+        moving=moving,
+        block=b,
     )
 
 
@@ -228,17 +265,13 @@ def _prepare(model, disc, free, state: bool, theta_full, weights: Weights, blk):
     fd_j, out_j, free_model = _linearisers(model, disc, free)
     n, q, m = model.n, model.q, model.m
     B = blk["x"].shape[-1]
-    # A gather with an index the compiler cannot prove constant: it stops XLA from fusing the
-    # primal residuals (sin, cos, ...) into every tangent that uses them (docs/benchmarks.md).
-    zero = lax.shift_right_logical(blk["block"], jnp.int32(31))
-    idx = jnp.arange(B, dtype=jnp.int32) + zero
-
-    def materialize(v):
-        return jnp.take(v, idx, axis=-1, mode="clip")
+    # True at run time, unknown to the compiler: materialises the primal residuals once
+    # (soa.materialize) instead of XLA recomputing sin, cos, ... in every tangent.
+    barrier = blk["block"] >= 0
 
     theta_free_model = theta_full[np.asarray(free_model, dtype=int)]
     v = jnp.concatenate([blk["x"], blk["w"], jnp.broadcast_to(theta_free_model[:, None], (len(free_model), B))], axis=0)
-    _, J = fd_j(v, blk["u0"], blk["u1"], blk["t"], blk["dt"], theta_full, materialize=materialize)
+    _, J = fd_j(v, blk["u0"], blk["u1"], blk["t"], blk["dt"], theta_full, barrier=barrier)
     moving = blk["moving"][None, None, :]
     A = jnp.where(moving, J[:, :n], jnp.eye(n, dtype=J.dtype)[:, :, None])
     G = jnp.where(moving, J[:, n : n + q], 0.0)
@@ -246,7 +279,7 @@ def _prepare(model, disc, free, state: bool, theta_full, weights: Weights, blk):
 
     theta_free = theta_full[np.asarray(free, dtype=int)]
     vo = jnp.concatenate([blk["x"], jnp.broadcast_to(theta_free[:, None], (len(free), B))], axis=0)
-    y, Jo = out_j(vo, blk["u0"], blk["t"], theta_full, materialize=materialize)
+    y, Jo = out_j(vo, blk["u0"], blk["t"], theta_full, barrier=barrier)
     mask = blk["mask"]
     nu = blk["z"] - y
     nu = jnp.where(model.angle_mask[:, None], wrap_angle(nu), nu)
@@ -282,79 +315,87 @@ def _soa(a):
     return jnp.moveaxis(a, 0, -1)
 
 
-def _triu(n):
-    return np.triu_indices(n)
-
-
 def pack_symmetric(S):
-    """Upper triangle (..., n(n+1)/2) of symmetric (..., n, n) matrices."""
-    i, j = _triu(S.shape[-1])
-    return S[..., i, j]
+    """Upper triangles ``(B, n(n+1)/2)`` of symmetric ``(B, n, n)`` matrices, row by row."""
+    n = S.shape[-1]
+    return jnp.concatenate([S[:, i, i:] for i in range(n)], axis=1)
 
 
-def unpack_symmetric(s, n):
-    i, j = _triu(n)
-    full = jnp.zeros(s.shape[:-1] + (n, n), s.dtype)
-    full = full.at[..., i, j].set(s)
-    return full.at[..., j, i].set(s)
+def _packed_index(n):
+    idx = np.zeros((n, n), dtype=int)
+    p = 0
+    for i in range(n):
+        for j in range(i, n):
+            idx[i, j] = idx[j, i] = p
+            p += 1
+    return idx
+
+
+def symmetric_matvec(s, x):
+    """``S x`` for packed symmetric ``s (B, n(n+1)/2)`` and ``x (B, n)``: ``(B, n)``."""
+    n = x.shape[-1]
+    idx = _packed_index(n)
+    return jnp.stack([sum(s[:, idx[i, j]] * x[:, j] for j in range(n)) for i in range(n)], axis=1)
 
 
 def backward(model: Model, disc: Discretization, free: tuple, state: bool, theta_full, xs, w, data: Data,
-             weights: Weights, keep: bool = True, gram: bool = False, keep_y: int | None = None):
+             weights: Weights, keep: bool = True, gram: bool = False, keep_y: int | None = None, blocks=None):
     """The backward information filter over all samples, linearising block by block.
 
     Returns ``(S0, Y0, Cc, nu, stored)``: the information at sample 0, the summed ``Cc``
     (r, r) when ``gram`` (else None), the residuals ``nu (N, m)`` of the nominal trajectory,
     and, when ``keep``, per sample (padded to whole blocks) ``Phi (Np, n, n)``,
     ``c (Np, n, r)``, ``KA (Np, q, n)``, ``a (Np, q, r)``, ``S`` packed ``(Np, n(n+1)/2)``
-    and the first ``keep_y`` (default all) columns of ``Y (Np, n, r)``.
+    and the first ``keep_y`` (default all) columns of ``Y (Np, n, r)``, each with a leading
+    block axis: ``(nb, B, ...)``. ``blocks`` may pass the inputs of :func:`make_blocks`.
     """
     n, q = model.n, model.q
     r = int(state) + len(free)
     N = xs.shape[0]
     B, nb = blocking(N)
-    blocks = _blocks(xs, w, data, B, nb)
+    if blocks is None:
+        blocks = _blocks(xs, w, data, B, nb)
+    index, src = blocks
 
-    def block_step(carry, blk):
-        S, Y, Cc = carry
+    def block_step(carry, b):
+        SY, Cc = carry
+        blk = _block_rows(b, src)
         pre = _prepare(model, disc, free, state, theta_full, weights, blk)
         Bk = _batch_major(jnp.concatenate([pre["A"], pre["Gt"], pre["C"]], axis=1))
-        iS, iY = _batch_major(pre["iS"]), _batch_major(pre["iY"])
+        iSY = _batch_major(jnp.concatenate([pre["iS"], pre["iY"]], axis=1))
 
-        def step(c, inp):
-            S, Y = c
-            Bk_k, iS_k, iY_k = inp
-            S_new, Y_new, X, Yc, SC = downdate(S, Y, Bk_k, iS_k, iY_k, n, q)
+        def step(SY, inp):
+            SY_new, X, Yc, SC = downdate(SY, *inp, n, q)
             out = dict(X=X)
             if keep:
-                out.update(S=S_new, Y=Y_new)
+                out.update(SY=SY_new)
             if gram:
                 out.update(Yc=Yc, SC=SC)
-            return (S_new, Y_new), out
+            return SY_new, out
 
-        (S, Y), o = lax.scan(step, (S, Y), (Bk, iS, iY), reverse=True)
+        SY, o = lax.scan(step, SY, (Bk, iSY), reverse=True)
         X = _soa(o["X"])  # (q, n + r, B)
         KA, a = X[:, :n], X[:, n:]
         res = dict(nu=pre["nu"])
         if keep:
             Phi = pre["A"] - soa.mm(pre["Gt"], KA)
             c = pre["C"] + soa.mm(pre["Gt"], a)
+            ky = r if keep_y is None else keep_y
             res.update(Phi=_batch_major(Phi), c=_batch_major(c), KA=o["X"][:, :, :n], a=o["X"][:, :, n:],
-                       S=pack_symmetric(o["S"]), Y=o["Y"][:, :, :keep_y])
+                       S=pack_symmetric(o["SY"][:, :, :n]), Y=o["SY"][:, :, n : n + ky])
         if gram:
             C = pre["C"]
             Yc, SC = _soa(o["Yc"]), _soa(o["SC"])
             GtYc = soa.mtm(pre["Gt"], Yc)
             stuff = soa.mtm(C, Yc) + soa.mtm(Yc, C) + soa.mtm(C, SC) + soa.mtm(GtYc, a)
             Cc = Cc + pre["RR"] - jnp.sum(stuff, axis=-1)
-        return (S, Y, Cc), res
+        return (SY, Cc), res
 
-    init = (jnp.zeros((n, n), xs.dtype), jnp.zeros((n, r), xs.dtype), jnp.zeros((r, r), xs.dtype))
-    (S0, Y0, Cc), res = lax.scan(block_step, init, blocks, reverse=True)
+    init = (jnp.zeros((n, n + r), xs.dtype), jnp.zeros((r, r), xs.dtype))
+    (SY0, Cc), res = lax.scan(block_step, init, index["block"], reverse=True)
+    S0, Y0 = SY0[:, :n], SY0[:, n:]
     nu = jnp.moveaxis(res["nu"], -1, 1).reshape((B * nb, -1))[:N]
-    stored = None
-    if keep:
-        stored = {k: v.reshape((B * nb,) + v.shape[2:]) for k, v in res.items() if k != "nu"}
+    stored = {k: v for k, v in res.items() if k != "nu"} if keep else None
     return S0, Y0, (Cc if gram else None), nu, stored
 
 
@@ -370,6 +411,46 @@ def forward(Phi, c, dX0):
 
     last, head = lax.scan(step, dX0, (Phi, c))
     return jnp.concatenate([head, last[None]], axis=0)
+
+
+def forward_blocks(stored, blocks, dX0, post, init):
+    """The forward smoother block by block, with ``post`` applied to each block's solution.
+
+    ``stored`` as returned by :func:`backward` (leading block axis), ``dX0 (n, r)``;
+    ``post(blk, st, dX, acc) -> (out, acc)`` gets the block's inputs, its stored arrays, its
+    corrections ``dX (B, n, r)`` (sample ``k`` of the block before its transition) and an
+    accumulator started at ``init``. Returns the stacked ``out`` (leading block axis) and the
+    accumulator. Padded transitions are the identity, so running over them changes nothing.
+    """
+
+    index, src = blocks
+
+    def block_step(carry, inp):
+        dX, acc = carry
+        b, st = inp
+        blk = _block_rows(b, src)
+
+        def step(dX, io):
+            Phi_k, c_k = io
+            return _mm(Phi_k, dX) + c_k, dX
+
+        dX_next, dXb = lax.scan(step, dX, (st["Phi"], st["c"]))
+        out, acc = post(blk, st, dXb, acc)
+        return (dX_next, acc), out
+
+    (_, acc), out = lax.scan(block_step, (dX0, init), (index["block"], stored))
+    return out, acc
+
+
+def make_blocks(xs, w, data: Data):
+    """Block inputs of :func:`backward` and :func:`forward_blocks` for a nominal trajectory."""
+    B, nb = blocking(xs.shape[0])
+    return _blocks(xs, w, data, B, nb)
+
+
+def unblock(a, N):
+    """``(nb, B, ...)`` -> ``(N, ...)``."""
+    return a.reshape((a.shape[0] * a.shape[1],) + a.shape[2:])[:N]
 
 
 def initial_correction(S0, Y0, P0_inv, E0):
