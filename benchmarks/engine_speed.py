@@ -7,8 +7,10 @@ of one problem) and reports, per sample:
   and evaluate J, the fused sweep -- linearise, backward information filter, forward
   smoother -- and one line-search simulation) and its parts: the rollout, the linearisation
   of the blocks alone, the backward pass (linearisation included) and the forward pass;
-* one joint Gauss-Newton iteration with k = 9 free parameters (the nine VSRA errors), the
-  default method's sweep (``engine/joint.py::_iteration``);
+* one joint Gauss-Newton iteration with k = 9 free parameters (the nine VSRA errors), as
+  ``engine/joint.py::identify_segments`` runs it for one segment: ``joint_sweep`` (rollout,
+  backward pass with the Gram matrix), the parameter step solved on the host, ``joint_step``
+  (forward pass) and one line-search trial ``data_cost``;
 * one information sweep for the same nine parameters (``profiled_information``);
 * one costate gradient (Eqs. 6-8);
 * compile times of the four kernels, the engine memory of the three sweeps as XLA's buffer
@@ -61,6 +63,12 @@ def _memory(compiled, N):
     return (ma.argument_size_in_bytes + ma.output_size_in_bytes + ma.temp_size_in_bytes) / N
 
 
+def _step_memory(compiled, N):
+    # The step's arguments are the sweep's outputs (counted there): its outputs and temporaries.
+    ma = compiled.memory_analysis()
+    return (ma.output_size_in_bytes + ma.temp_size_in_bytes) / N
+
+
 def measure(N: int, repeats: int) -> dict:
     import jax
     import jax.numpy as jnp
@@ -73,7 +81,7 @@ def measure(N: int, repeats: int) -> dict:
     from smoothid.engine.discretize import Discretization
     from smoothid.engine.gradient import profiled_gradient
     from smoothid.engine.information import profiled_information
-    from smoothid.engine.joint import _iteration
+    from smoothid.engine.joint import data_cost, joint_step, joint_sweep
     from smoothid.engine.problem import make_data, make_weights
     from smoothid.engine.smoother import SmootherOptions, rollout, smooth
 
@@ -95,7 +103,20 @@ def measure(N: int, repeats: int) -> dict:
     smooth_c, t_smooth = _compile(smooth.lower(model, disc, one, theta, data, weights, x0, w))
     sol = smooth_c(theta, data, weights, x0, w)
     grad_c, t_grad = _compile(profiled_gradient.lower(model, disc, theta, sol, data, weights))
-    joint_c, t_joint = _compile(_iteration.lower(model, disc, free, one.max_halvings, theta, x0, w, data, weights))
+    jsweep_c, t_jsweep = _compile(joint_sweep.lower(model, disc, free, theta, x0, w, data, weights))
+    _, carry = jsweep_c(theta, x0, w, data, weights)
+    jstep_c, t_jstep = _compile(joint_step.lower(carry, jnp.zeros(len(free))))
+    cost_c, t_cost = _compile(data_cost.lower(model, disc, theta, x0, w, data, weights))
+    t_joint = t_jsweep + t_jstep + t_cost
+    idx = np.asarray(free)
+
+    def joint_iteration():
+        # The loop body of identify_segments for one segment (prior of the benchmark: none).
+        out, carry = jsweep_c(theta, x0, w, data, weights)
+        M, g = np.asarray(out["M"]), np.asarray(out["g"])
+        d_theta = -np.linalg.lstsq(M, g, rcond=None)[0]
+        st = jstep_c(carry, jnp.asarray(d_theta))
+        return cost_c(jnp.asarray(theta).at[idx].add(d_theta), x0 + st["dx0"], w + st["dw"], data, weights)
     info_c, t_info = _compile(profiled_information.lower(model, disc, free, theta, sol, data, weights))
 
     # The parts of the smoother iteration, each compiled on its own with the same code.
@@ -141,7 +162,7 @@ def measure(N: int, repeats: int) -> dict:
     }
     times = {
         "iteration": _best(smooth_c, theta, data, weights, x0, w, repeats=repeats),
-        "joint": _best(joint_c, theta, x0, w, data, weights, repeats=repeats),
+        "joint": _best(joint_iteration, repeats=repeats),
         "information": _best(info_c, theta, sol, data, weights, repeats=repeats),
         "gradient": _best(grad_c, theta, sol, data, weights, repeats=repeats),
     }
@@ -152,7 +173,7 @@ def measure(N: int, repeats: int) -> dict:
         "compile_s": {"smoother": t_smooth, "gradient": t_grad, "joint": t_joint, "information": t_info},
         "us_per_sample": {k: v * us for k, v in times.items()},
         "parts_us_per_sample": {k: v * us for k, v in parts.items()},
-        "engine_bytes_per_sample": {"smoother": _memory(smooth_c, N), "joint": _memory(joint_c, N),
+        "engine_bytes_per_sample": {"smoother": _memory(smooth_c, N), "joint": _memory(jsweep_c, N) + _step_memory(jstep_c, N),
                                     "information": _memory(info_c, N)},
         "peak_memory_MiB": peak,
         "compiler_options": compiler.options(),
@@ -204,7 +225,8 @@ def main():
     if args.write:
         from _doc import write_block
 
-        write_block("engine-speed", "Engine speed", ".venv/bin/python benchmarks/engine_speed.py --write", md)
+        write_block("engine-speed", "Engine speed",
+                    "PYTHONPATH=src .venv/bin/python benchmarks/engine_speed.py --sizes 2900 36000 360000 --write", md)
 
 
 if __name__ == "__main__":

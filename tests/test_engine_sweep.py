@@ -26,6 +26,7 @@ from smoothid.engine.smoother import (
     linearize,
     residuals,
     rollout,
+    smoothing_cost,
 )
 
 DISC = Discretization(substeps=2)
@@ -203,3 +204,72 @@ def test_fused_sweep_on_a_model_with_a_singular_noise_covariance():
     np.testing.assert_allclose(lam, lam_r, rtol=1e-9, atol=1e-12)
     assert np.all(np.asarray(w_new) == 0.0)
     assert float(pred) == pytest.approx(float(pred_r), rel=1e-10)
+
+
+def _dense_joint(model, data, weights, theta, x0, w, free, d_theta):
+    """The joint sweep and step on Jacobians held for all samples (main's d8859bf form):
+    multi_rhs_smooth over every column (A9 to A17), gram of the forward solution."""
+    f_d = discrete_map(model, DISC)
+    idx = jnp.asarray(free)
+
+    def step(x, wk, tf, u0, u1, t, dt):
+        return f_d(x, u0, u1, wk, model.split(theta.at[idx].set(tf))[0], t, dt)
+
+    def out(x, tf, u, t):
+        return model.outputs_with_errors(x, u, theta.at[idx].set(tf), t)
+
+    @jax.jit
+    def run(x0, w, d_theta):
+        xs = rollout(model, DISC, x0, w, theta, data)
+        nu = residuals(model, xs, theta, data)
+        J = smoothing_cost(x0, w, nu, weights)
+        A, G, Ft = jax.vmap(jax.jacfwd(step, argnums=(0, 1, 2)), in_axes=(0, 0, None, 0, 0, 0, 0))(
+            xs[:-1], w, theta[idx], data.u[:-1], data.u[1:], data.t[:-1], data.dt)
+        H, Ht = jax.vmap(jax.jacfwd(out, argnums=(0, 1)), in_axes=(0, None, 0, 0))(xs, theta[idx], data.u, data.t)
+        mk = data.mask[:, :, None]
+        H, Ht = jnp.where(mk, H, 0.0), jnp.where(mk, Ht, 0.0)
+        Gt = jnp.einsum("kiq,qr->kir", G, weights.Q_sqrt)
+        C = jnp.concatenate([-jnp.einsum("kiq,kq->ki", G, w)[:, :, None], Ft], axis=2)
+        Rho = jnp.concatenate([nu[:, :, None], -Ht], axis=2)
+        n, k = model.n, len(free)
+        E0 = jnp.concatenate([(weights.x0 - x0)[:, None], jnp.zeros((n, k))], axis=1)
+        dX, V, S, Y = multi_rhs_smooth(A, Gt, H, weights.R_inv, weights.P0_inv, C, Rho, E0)
+        Gm = gram(dX, V, H, weights.R_inv, weights.P0_inv, Rho, E0)
+        dv0 = V[:, :, 0] - w @ jnp.linalg.pinv(weights.Q_sqrt, hermitian=True)
+        Hdx0 = jnp.einsum("kmi,ki->km", H, dX[:, :, 0])
+        pred_s = 0.5 * (dX[0, :, 0] @ weights.P0_inv @ dX[0, :, 0] + jnp.sum(dv0 * dv0)
+                        + jnp.sum(Hdx0 * Hdx0 * weights.R_inv[None, :]))
+        lam = jnp.einsum("kij,kj->ki", S, dX[:, :, 0]) - Y[:, :, 0]
+        dx0 = dX[0, :, 0] + dX[0, :, 1:] @ d_theta
+        dw = (V[:, :, 0] + jnp.einsum("kqp,p->kq", V[:, :, 1:], d_theta)) @ weights.Q_sqrt - w
+        return dict(J=J, M=Gm[1:, 1:], g=Gm[1:, 0], xs=xs, nu=nu), dict(dx0=dx0, dw=dw, pred_s=pred_s, lam=lam)
+
+    return run(x0, w, d_theta)
+
+
+@pytest.mark.parametrize("block", [16, 4096])
+def test_joint_sweep_and_step_equal_the_dense_multi_column_solve(kinematic, monkeypatch, block):
+    """joint_sweep (backward pass, Gram matrix) and joint_step (two-column forward pass) give
+    the information, gradient, step, predicted decrease and costates of the dense solve over
+    all k + 1 columns, in several blocks with padding or in one."""
+    from smoothid.engine.joint import joint_step, joint_sweep
+
+    model, data, weights, theta, x0, w, _ = kinematic
+    monkeypatch.setattr(sweep, "BLOCK", block)
+    free = (1, 5, model.p + 0, model.p + model.m + 3)
+    d_theta = jnp.asarray([3e-4, -2e-3, 1e-2, -5e-3])
+    x0s = x0 + 0.01
+    # the unwrapped functions, traced afresh: the jitted ones may hold a trace of another BLOCK
+    out, carry = jax.jit(lambda x0, w: joint_sweep.__wrapped__(model, DISC, free, theta, x0, w, data, weights))(x0s, w)
+    st = jax.jit(joint_step.__wrapped__)(carry, d_theta)
+    out_r, st_r = _dense_joint(model, data, weights, theta, x0s, w, free, d_theta)
+    scale = np.sqrt(np.outer(np.diag(out_r["M"]), np.diag(out_r["M"])))
+    np.testing.assert_allclose(out["M"] / scale, out_r["M"] / scale, atol=1e-9)
+    np.testing.assert_allclose(out["g"] / np.sqrt(np.diag(out_r["M"])), out_r["g"] / np.sqrt(np.diag(out_r["M"])),
+                               atol=1e-9 * float(jnp.max(jnp.abs(out_r["g"] / jnp.sqrt(jnp.diag(out_r["M"]))))))
+    assert float(out["J"]) == pytest.approx(float(out_r["J"]), rel=1e-12)
+    np.testing.assert_allclose(out["xs"], out_r["xs"], rtol=1e-13, atol=1e-13 * float(jnp.max(jnp.abs(out_r["xs"]))))
+    for key in ("dx0", "dw", "lam"):
+        ref = np.asarray(st_r[key])
+        np.testing.assert_allclose(st[key], ref, rtol=1e-8, atol=1e-9 * float(np.max(np.abs(ref))), err_msg=key)
+    assert float(st["pred_s"]) == pytest.approx(float(st_r["pred_s"]), rel=1e-9)

@@ -32,12 +32,12 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Sequence
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import compiler, sweep
 from .discretize import Discretization
+from .linalg import jacobi_inverse, symmetrize
 from .model import Model
 from .problem import Data, Weights
 from .smoother import SmootherSolution
@@ -196,16 +196,6 @@ def restore_parameters(model: Model, names: Sequence[str], theta_full_aug, const
     return th
 
 
-def _jacobi_inverse(M):
-    """Inverse of a symmetric positive definite M whose diagonal spans many decades."""
-    d = jnp.sqrt(jnp.clip(jnp.diag(M), 1e-300, None))
-    Mn = M / jnp.outer(d, d)
-    Mn = 0.5 * (Mn + Mn.T)
-    inv_n = jnp.linalg.solve(Mn, jnp.eye(M.shape[0], dtype=M.dtype))
-    inv_n = 0.5 * (inv_n + inv_n.T)
-    return inv_n / jnp.outer(d, d)
-
-
 @partial(compiler.jit, static_argnames=("model", "disc"))
 def initial_state_covariance(
     model: Model, disc: Discretization, theta_full, sol: SmootherSolution, data: Data, weights: Weights
@@ -214,7 +204,8 @@ def initial_state_covariance(
 
     The dynamics and outputs are linearised along the smoothed trajectory (A6, A22) and the
     backward information filter (A9, A10 measurement downdates, A11 to A14 time downdates) is
-    run once (:func:`smoothid.engine.sweep.backward`, block by block, nothing kept per sample); ``S_{0/0}`` is the information about ``x_0`` of all measurements with the process
+    run once (:func:`smoothid.engine.sweep.backward`, block by block, nothing kept per
+    sample); ``S_{0/0}`` is the information about ``x_0`` of all measurements with the process
     noise minimised out, which together with the prior information ``P0^-1`` (the first term of
     Eq. A3) is the Schur complement on ``x_0`` of the Gauss-Newton Hessian of J in
     ``(x_0, w)``. Its inverse is therefore the ``x_0`` block of the inverse of that Hessian;
@@ -226,4 +217,4 @@ def initial_state_covariance(
     """
     S0, _, _, _, _ = sweep.backward(model, disc, (), True, theta_full, sol.xs, sol.w, data, weights, keep=False)
     info = S0 + weights.P0_inv
-    return _jacobi_inverse(0.5 * (info + info.T))
+    return jacobi_inverse(symmetrize(info))

@@ -21,7 +21,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Literal
 
-__all__ = ["Discretization", "make_discrete_map"]
+from .cache import KERNELS
+
+__all__ = ["Discretization", "make_discrete_map", "discrete_map"]
 
 
 @dataclass(frozen=True)
@@ -71,3 +73,11 @@ def make_discrete_map(dynamics: Callable, disc: Discretization) -> Callable:
         return x
 
     return f_d
+
+
+def discrete_map(model, disc: Discretization) -> Callable:
+    """The discrete map of ``model`` under ``disc`` (Eq. A1), built once per model object.
+
+    Here, below both the smoother and the fused sweep, so that neither imports the other.
+    """
+    return KERNELS.get(("f_d", model, disc), lambda: make_discrete_map(model.dynamics, disc))

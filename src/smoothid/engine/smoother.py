@@ -37,7 +37,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from .discretize import Discretization, make_discrete_map
+from .cache import KERNELS
+from .discretize import Discretization, discrete_map
 from .model import Model, wrap_angle
 from .problem import Data, Weights
 from . import compiler, soa, sweep
@@ -100,26 +101,19 @@ class SmootherSolution:
     converged: jax.Array
 
 
-def discrete_map(model: Model, disc: Discretization):
-    """The discrete map of ``model`` under ``disc``, cached on the model (Eq. A1)."""
-    key = ("f_d", disc)
-    if key not in model._cache:
-        model._cache[key] = make_discrete_map(model.dynamics, disc)
-    return model._cache[key]
-
-
 def _step_map(model: Model, disc: Discretization):
     """The discrete map for the body of a sequential scan: small products unrolled (soa.py)."""
-    key = ("f_d-step", disc)
-    if key not in model._cache:
+
+    def build():
         S_ = jax.ShapeDtypeStruct
         f64 = jnp.float64
         n, c, q, p = model.n, model.c, model.q, model.p
-        model._cache[key] = soa.per_sample(
+        return soa.per_sample(
             discrete_map(model, disc),
             (S_((n,), f64), S_((c,), f64), S_((c,), f64), S_((q,), f64), S_((p,), f64), S_((), f64), S_((), f64)),
         )
-    return model._cache[key]
+
+    return KERNELS.get(("f_d-step", model, disc), build)
 
 
 def rollout(model: Model, disc: Discretization, x0, w, theta_full, data: Data):

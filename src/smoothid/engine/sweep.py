@@ -47,7 +47,8 @@ import numpy as np
 from jax import lax
 
 from . import soa
-from .discretize import Discretization
+from .cache import KERNELS
+from .discretize import Discretization, discrete_map
 from .model import Model, wrap_angle
 from .problem import Data, Weights
 
@@ -162,10 +163,10 @@ def _linearisers(model: Model, disc: Discretization, free: tuple):
     ``fd(v, u0, u1, t, dt, theta_full)`` with ``v = [x, w, theta_free_model]`` and
     ``out(v, u, t, theta_full)`` with ``v = [x, theta_free]``.
     """
-    key = ("soa-linearisers", disc, free)
-    if key in model._cache:
-        return model._cache[key]
-    from .smoother import discrete_map
+    return KERNELS.get(("soa-linearisers", model, disc, free), lambda: _build_linearisers(model, disc, free))
+
+
+def _build_linearisers(model: Model, disc: Discretization, free: tuple):
 
     f_d = discrete_map(model, disc)
     n, q, c = model.n, model.q, model.c
@@ -192,15 +193,15 @@ def _linearisers(model: Model, disc: Discretization, free: tuple):
     out_j = soa.jacobian(
         out, (S_((n + len(fr),), f64), S_((c,), f64), S_((), f64), S_((P_full,), f64)), (True, True, True, False)
     )
-    model._cache[key] = (fd_j, out_j, free_model)
-    return model._cache[key]
+    return fd_j, out_j, free_model
 
 
 def output_jvp(model: Model):
     """``(E h + b)`` and its derivative along ``dx`` per sample, struct-of-arrays."""
-    key = ("soa-output-jvp",)
-    if key in model._cache:
-        return model._cache[key]
+    return KERNELS.get(("soa-output-jvp", model), lambda: _build_output_jvp(model))
+
+
+def _build_output_jvp(model: Model):
     n, c = model.n, model.c
     P_full = len(model.full_parameter_names)
 
@@ -212,7 +213,6 @@ def output_jvp(model: Model):
     run = soa.batched(
         f, (S_((n,), f64), S_((n,), f64), S_((c,), f64), S_((), f64), S_((P_full,), f64)), (True, True, True, True, False)
     )
-    model._cache[key] = run
     return run
 
 

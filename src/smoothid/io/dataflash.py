@@ -8,10 +8,11 @@ else from the defaults below. Instance 0 of multi-instance messages (field ``I``
 PX4 sdlog2 (time: the preceding ``TIME.StartTime``, s since boot):
     IMU GyroX/Y/Z (rad/s), AccX/Y/Z (m/s^2) -> p q r ax ay az (the grid);
     ATT Roll/Pitch/Yaw (rad) -> phi theta psi; GPS Lat/Lon/Alt (Fix >= 3) -> x y h,
-    VelN/VelE/VelD -> vn ve vd; SENS BaroAlt -> h_baro; AIRS TrueSpeed -> V.
+    VelN/VelE/VelD -> vn ve vd (or gs course vd, ``[gnss] velocity = "speed-course"``); SENS BaroAlt -> h_baro; AIRS TrueSpeed -> V.
 ArduPilot (time: ``TimeUS``):
     IMU GyrX/Y/Z, AccX/Y/Z -> p q r ax ay az (the grid); ATT Roll/Pitch/Yaw (deg) -> phi theta
-    psi; GPS Lat/Lng/Alt (Status >= 3) -> x y h, Spd/GCrs/VZ -> vn ve vd; BARO Alt -> h_baro;
+    psi; GPS Lat/Lng/Alt (Status >= 3) -> x y h, Spd/GCrs/VZ -> vn ve vd (or gs course vd with
+    ``[gnss] velocity = "speed-course"``); BARO Alt -> h_baro;
     ARSP Airspeed -> V; AOA AOA/SSA (deg) -> alpha beta; onboard biases from XKF1 GX/GY/GZ
     (deg/s) + XKF2 AX/AY/AZ (m/s^2), else NKF1 + NKF2 AZbias, else EKF1 + EKF2 AZ1bias.
 
@@ -28,9 +29,9 @@ import pandas as pd
 
 from smoothid.errors import InputError
 from smoothid.io._geo import geodetic_to_local, wrap_2pi
-from smoothid.io._multirate import Stream, assemble, log_mappings, quiet
+from smoothid.io._multirate import Stream, assemble, gnss_velocity_streams, log_mappings, quiet
 from smoothid.io.config import Config
-from smoothid.io.record import ESTIMATED_ATTITUDE_NOTE, FlightRecord
+from smoothid.io.record import ESTIMATED_ATTITUDE_NOTE, Caveat, FlightRecord
 from smoothid.io.units import _factor
 
 __all__ = ["read_dataflash"]
@@ -229,8 +230,8 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
         if damage:
             text = f"DataFlash log is truncated or corrupt ({'; '.join(damage)})"
             if not allow_truncated:
-                raise InputError(f"{source}: {text}; read it anyway with allow_truncated=True")
-            notes.append(text + f"; read the {n} messages found")
+                raise InputError(f"{source}: {text}; read it anyway with --allow-truncated (allow_truncated=True from Python)")
+            notes.append(Caveat(text + f"; read the {n} messages found"))
         if "IMU" not in r.name_to_id:
             raise InputError(f"{source}: no IMU messages (expected message IMU with gyro and accelerometer fields)")
         imu_fmt = r.formats[r.name_to_id["IMU"]]
@@ -267,7 +268,7 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
     if "IMU" not in data:
         raise InputError(f"{source}: no IMU samples (the IMU message is declared but never logged)")
     for name, missing in skipped_types.items():
-        notes.append(f"message {name} ignored: it lacks the preset's field(s) {missing}")
+        notes.append(Caveat(f"message {name} ignored: it lacks the preset's field(s) {missing}"))
     if before_time:
         notes.append(f"{before_time} messages before the first TIME message ignored")
 
@@ -286,10 +287,10 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
         streams += _gnss(g, fix, "Lon" if px4 else "Lng", config, notes)
         inv = [("no 3D GNSS fix", g[fix] < 3)]
         if px4:
-            vn, ve, vd = g["VelN"], g["VelE"], g["VelD"]
-        else:
-            vn, ve, vd = g["Spd"] * np.cos(g["GCrs"]), g["Spd"] * np.sin(g["GCrs"]), g["VZ"]
-        streams += [Stream("vn", g["t"], vn, inv), Stream("ve", g["t"], ve, inv), Stream("vd", g["t"], vd, inv)]
+            streams += gnss_velocity_streams(config, g["t"], g["VelN"], g["VelE"], g["VelD"], inv, notes)
+        else:  # ArduPilot logs ground speed and course over ground (GCrs, rad after conversion)
+            streams += gnss_velocity_streams(config, g["t"], None, None, g["VZ"], inv, notes,
+                                             speed=g["Spd"], course=wrap_2pi(g["GCrs"]))
     baro = "SENS" if px4 else "BARO"
     if baro in data:
         streams.append(Stream("h_baro", data[baro]["t"], data[baro]["BaroAlt" if px4 else "Alt"]))
@@ -297,7 +298,7 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
     if spd in data:
         streams.append(Stream("V", data[spd]["t"], data[spd]["TrueSpeed" if px4 else "Airspeed"]))
         if not px4:
-            notes.append("V from ARSP.Airspeed (the sensor's airspeed, not corrected to true airspeed)")
+            notes.append(Caveat("V from ARSP.Airspeed (the sensor's airspeed, not corrected to true airspeed)"))
     if not px4 and "AOA" in data:
         streams += [Stream("alpha", data["AOA"]["t"], data["AOA"]["AOA"]),
                     Stream("beta", data["AOA"]["t"], data["AOA"]["SSA"])]
@@ -309,4 +310,4 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
         streams.append(Stream(ch, data[msg]["t"], data[msg]["raw:" + fld] * factor))
         notes.append(f"{ch} from {msg}.{fld} ([channels])")
     return assemble(source, imu["t"], chans, streams, config, t_from=t_from, t_to=t_to, notes=notes,
-                    onboard_biases=biases)
+                    onboard_biases=biases, preset="px4-sdlog2" if px4 else "ardupilot")

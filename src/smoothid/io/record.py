@@ -1,26 +1,27 @@
-"""FlightRecord, the one thing every reader returns, and ``read_record`` which dispatches.
+"""FlightRecord, the one thing every reader returns, and :func:`finish`, its one constructor.
 
 Readers hand their data to :func:`finish`, which applies the segment, checks what every record
-must satisfy and accounts for every sample in ``counts``.
+must satisfy and accounts for every sample in ``counts``. Dispatching a file to its reader is
+:mod:`smoothid.io.read`'s job, so this module imports no reader.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from smoothid.errors import InputError
-from smoothid.io.channels import CANONICAL, INPUTS
+from smoothid.channels import CANONICAL, INPUTS
 from smoothid.io.config import Config
 
 __all__ = [
+    "Caveat",
+    "caveats",
     "FlightRecord",
-    "read_record",
-    "FORMATS",
+    "finish",
     "MIN_SAMPLES",
     "AIRBORNE_HEIGHT",
     "AIRBORNE_SPEED",
@@ -28,8 +29,23 @@ __all__ = [
 ]
 
 MIN_SAMPLES = 10
+
+
+class Caveat(str):
+    """A note the user must weigh before trusting the numbers (the segment was chosen for
+    them, the log is damaged, a channel is not an independent sensor ...). It is a ``str``,
+    so notes stay plain text; a check lists every caveat among its warnings."""
+
+    __slots__ = ()
+
+
+def caveats(notes) -> list[str]:
+    """The notes that are :class:`Caveat` s, in order."""
+    return [n for n in notes if isinstance(n, Caveat)]
+
+
 #: Said of autopilot logs whose attitude comes from the onboard estimator.
-ESTIMATED_ATTITUDE_NOTE = (
+ESTIMATED_ATTITUDE_NOTE = Caveat(
     "phi, theta, psi are the autopilot estimator's outputs, computed from these same gyros: "
     "they are not independent sensors, so their residuals are small and the gyro biases are "
     "relative to the estimator's attitude"
@@ -42,15 +58,6 @@ AIRBORNE_HEIGHT = 1.0  # m
 AIRBORNE_SPEED = 1.0  # m/s
 AIRBORNE_MARGIN = 5.0  # s
 
-#: format name -> file name endings that select it.
-FORMATS: dict[str, tuple[str, ...]] = {
-    "csv": (".csv", ".txt"),
-    "parquet": (".parquet", ".pq"),
-    "mat": (".mat",),
-    "ulog": (".ulg",),
-    "dataflash": (".bin", ".px4log"),
-}
-_FORMAT_ALIASES = {"bin": "dataflash", "px4log": "dataflash", "ulg": "ulog", "pq": "parquet"}
 
 
 @dataclass(eq=False)
@@ -67,6 +74,8 @@ class FlightRecord:
         onboard_biases: the autopilot's own bias estimates, columns ``time`` and
             ``<input>.bias`` (SI), at their own times within the segment; None if not logged.
         notes: what the reader decided (segment, reference point, presets, dropped data).
+        preset: the autopilot preset that read the log (``"px4-ulog"``, ``"px4-sdlog2"``,
+            ``"ardupilot"``), None for tables; a preset also sets check defaults (wind, delays).
     """
 
     source: str
@@ -75,6 +84,7 @@ class FlightRecord:
     counts: dict[str, dict]
     onboard_biases: pd.DataFrame | None = None
     notes: list[str] = field(default_factory=list)
+    preset: str | None = None
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
@@ -139,6 +149,7 @@ def finish(
     notes: list[str] | None = None,
     row_label: Callable[[int], str] = lambda i: f"row {i + 1}",
     rows: np.ndarray | None = None,
+    preset: str | None = None,
 ) -> FlightRecord:
     """Select the segment, validate and build the record.
 
@@ -159,7 +170,7 @@ def finish(
     b = t_to if t_to is not None else config.segment.to
     if a is not None or b is not None:
         if a is not None and b is not None and not a < b:
-            raise InputError(f"{source}: segment start {a} s is not before its end {b} s")
+            raise InputError(f"{source}: segment start {a} s is not before its end {b} s (give --from below --to)")
         lo = time[0] if a is None else float(a)
         hi = time[-1] if b is None else float(b)
         seg_text = f"{_fmt_t(lo)}-{_fmt_t(hi)} s"
@@ -169,18 +180,19 @@ def finish(
         if seg is None:
             lo, hi = time[0], time[-1]
             seg_text = ""
-            notes.append(
+            notes.append(Caveat(
                 "no airborne segment found (height never rose "
                 f"{AIRBORNE_HEIGHT:g} m above the first sample and GNSS speed never exceeded "
                 f"{AIRBORNE_SPEED:g} m/s); using the whole log"
-            )
+            ))
         else:
             lo, hi = seg
             seg_text = f"{_fmt_t(lo)}-{_fmt_t(hi)} s"
-            notes.append(
-                f"segment {seg_text} (automatic: height > {AIRBORNE_HEIGHT:g} m above the first "
-                f"sample or GNSS speed > {AIRBORNE_SPEED:g} m/s, +-{AIRBORNE_MARGIN:g} s margin)"
-            )
+            notes.append(Caveat(
+                f"segment {seg_text} chosen automatically (height > {AIRBORNE_HEIGHT:g} m above the first "
+                f"sample or GNSS speed > {AIRBORNE_SPEED:g} m/s, +-{AIRBORNE_MARGIN:g} s margin); "
+                "give --from/--to or [segment] to choose it"
+            ))
     else:
         lo, hi = time[0], time[-1]
         seg_text = ""
@@ -188,7 +200,8 @@ def finish(
     n = int(keep.sum())
     if n < MIN_SAMPLES:
         where = f" in segment {seg_text}" if seg_text else ""
-        raise InputError(f"{source}: too little data: {n} samples{where} (expected at least {MIN_SAMPLES})")
+        fix = "; widen --from/--to or [segment]" if seg_text else ""
+        raise InputError(f"{source}: too little data: {n} samples{where} (expected at least {MIN_SAMPLES}{fix})")
 
     # --- inputs ------------------------------------------------------------------------
     missing = [c for c in INPUTS if c not in data]
@@ -221,7 +234,7 @@ def finish(
         used = int((finite & keep).sum())
         counts[c] = {"used": used, "dropped": int(sum(reasons.values())), "reason": _reason_text(reasons)}
         if used == 0:
-            notes.append(f"channel {c} has no sample in the segment; left out")
+            notes.append(Caveat(f"channel {c} has no sample in the segment; left out"))
             continue
         cols[c] = v[keep]
     for c, reasons in dropped.items():  # channels the reader saw but could not place at all
@@ -240,76 +253,5 @@ def finish(
             biases = None
         elif len(biases) < len(onboard_biases):
             notes.append(f"onboard biases: {len(biases)} of {len(onboard_biases)} estimates fall in the segment")
-    return FlightRecord(source=source, time=t, channels=frame, counts=counts, onboard_biases=biases, notes=notes)
-
-
-def _detect_format(path: Path, fmt: str | None) -> str:
-    if fmt is not None:
-        f = _FORMAT_ALIASES.get(fmt.lower(), fmt.lower())
-        if f not in FORMATS:
-            raise InputError(f"{path}: unknown format '{fmt}' (expected one of {', '.join(FORMATS)})")
-        return f
-    name = path.name.lower()
-    for f, endings in FORMATS.items():
-        if name.endswith(endings):
-            return f
-    allowed = ", ".join(e for es in FORMATS.values() for e in es)
-    raise InputError(f"{path}: cannot tell the format from the file name (expected one of {allowed}, or pass a format)")
-
-
-def read_record(
-    source: str | Path | pd.DataFrame,
-    config: Config | None = None,
-    format: str | None = None,  # noqa: A002 - the public name the CLI uses
-    t_from: float | None = None,
-    t_to: float | None = None,
-    *,
-    allow_truncated: bool = False,
-) -> FlightRecord:
-    """Read flight data into a :class:`FlightRecord`.
-
-    Args:
-        source: a file (csv, parquet, mat, ulg, bin, px4log) or a DataFrame laid out like a CSV.
-        config: the configuration (``[channels]``, ``[radars]``, ``[segment]``, ``[gnss]``).
-        format: overrides the choice by file name: csv, parquet, mat, ulog, dataflash.
-        t_from, t_to: segment bounds in s; override ``[segment]``. With neither, autopilot
-            logs get the automatic airborne segment unless ``[segment] auto = false``.
-        allow_truncated: read a truncated or partly corrupt log up to the damage (with a note)
-            instead of raising InputError.
-
-    Raises:
-        InputError: naming the file and the column, variable or message at fault.
-    """
-    config = config if config is not None else Config()
-    if isinstance(source, pd.DataFrame):
-        from smoothid.io.csv import read_dataframe
-
-        return read_dataframe(source, config, t_from=t_from, t_to=t_to)
-    path = Path(source)
-    if not path.exists():
-        raise InputError(f"{source}: file not found")
-    if not path.is_file():
-        raise InputError(f"{source}: not a file")
-    fmt = _detect_format(path, format)
-    if path.stat().st_size == 0:
-        raise InputError(f"{source}: empty file")
-    kw = dict(t_from=t_from, t_to=t_to)
-    if fmt == "csv":
-        from smoothid.io.csv import read_csv
-
-        return read_csv(path, config, **kw)
-    if fmt == "parquet":
-        from smoothid.io.parquet import read_parquet
-
-        return read_parquet(path, config, **kw)
-    if fmt == "mat":
-        from smoothid.io.mat import read_mat
-
-        return read_mat(path, config, **kw)
-    if fmt == "ulog":
-        from smoothid.io.ulog import read_ulog
-
-        return read_ulog(path, config, allow_truncated=allow_truncated, **kw)
-    from smoothid.io.dataflash import read_dataflash
-
-    return read_dataflash(path, config, allow_truncated=allow_truncated, **kw)
+    return FlightRecord(source=source, time=t, channels=frame, counts=counts, onboard_biases=biases, notes=notes,
+                        preset=preset)
