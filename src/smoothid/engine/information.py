@@ -36,14 +36,19 @@ import jax.numpy as jnp
 from .discretize import Discretization
 from .model import Model
 from .problem import Data, Weights
-from .linear import gram, multi_rhs_smooth
-from .smoother import SmootherSolution, discrete_map, linearize
+from . import compiler, sweep
+from .smoother import SmootherSolution, discrete_map
 
 __all__ = ["profiled_information"]
 
 
 def _parameter_jacobians(model: Model, disc: Discretization, theta_full, free, xs, w, data: Data):
-    """``Ft (N-1, n, k)`` and ``Ht (N, m, k)``: d f_d and d(E h + b) by the free parameters."""
+    """``Ft (N-1, n, k)`` and ``Ht (N, m, k)``: d f_d and d(E h + b) by the free parameters.
+
+    Held for all samples: the dense form for :mod:`smoothid.engine.covariance`, which needs
+    the responses ``D`` of every sample anyway. :func:`profiled_information` forms them
+    block by block inside the sweep instead.
+    """
     f_d = discrete_map(model, disc)
     free = jnp.asarray(free)
 
@@ -64,20 +69,24 @@ def _parameter_jacobians(model: Model, disc: Discretization, theta_full, free, x
     return Ft, jnp.where(data.mask[:, :, None], Ht, 0.0)
 
 
-@partial(jax.jit, static_argnames=("model", "disc", "free"))
+@partial(compiler.jit, static_argnames=("model", "disc", "free"))
 def profiled_information(
     model: Model, disc: Discretization, free: tuple, theta_full, sol: SmootherSolution, data: Data, weights: Weights
 ):
     """Gauss-Newton Hessian (k, k) of the profiled cost for the parameters ``free`` (indices).
 
     Includes the parameter prior ``Theta^-1`` restricted to the free parameters.
+
+    One backward pass of :func:`smoothid.engine.sweep.backward` with the ``k`` parameter
+    columns, linearising block by block; the Gram matrix of the optimal residuals is
+    accumulated in the same pass (``Cc``, closed with the initial-state prior), so no forward
+    pass runs and nothing is kept per sample.
     """
-    A, G, H = linearize(model, disc, sol.xs, sol.w, theta_full, data)
-    Ft, Ht = _parameter_jacobians(model, disc, theta_full, free, sol.xs, sol.w, data)
-    Gt = jnp.einsum("kiq,qr->kir", G, weights.Q_sqrt)
-    E0 = jnp.zeros((A.shape[1], len(free)))
-    dX, V, _, _ = multi_rhs_smooth(A, Gt, H, weights.R_inv, weights.P0_inv, Ft, -Ht, E0)
-    M = gram(dX, V, H, weights.R_inv, weights.P0_inv, -Ht, E0)
+    free = tuple(int(i) for i in free)
+    S0, Y0, Cc, _, _ = sweep.backward(model, disc, free, False, theta_full, sol.xs, sol.w, data, weights,
+                                      keep=False, gram=True)
+    E0 = jnp.zeros((model.n, len(free)))
+    M = sweep.gram_from(Cc, S0, Y0, weights.P0_inv, E0)
     idx = jnp.asarray(free)
     M = M + weights.Theta_inv[jnp.ix_(idx, idx)]
     return 0.5 * (M + M.T)

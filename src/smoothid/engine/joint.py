@@ -6,7 +6,9 @@ the costate gradient and the rank-two update move the parameters. Eq. (9) itself
 step, ``theta_new = theta - J_thth^-1 J_th``; the paper approximates ``J_thth`` by rank-two
 updates because it is "difficult to compute". Its Gauss-Newton form is not: the parameter
 responses of the smoothed solution come out of the same backward information filter and
-forward smoother as extra right-hand sides (:mod:`smoothid.engine.linear`). One sweep thus
+forward smoother as extra right-hand sides (:mod:`smoothid.engine.sweep`, the blocked form of
+:mod:`smoothid.engine.linear`; the Gram matrix of the backward pass gives the parameter step
+before the forward pass, which then carries two columns). One sweep thus
 gives both the accessory step of the states and noise (Appendix A) and the Schur-complement
 step of the parameters, ``d_theta = -M^-1 g``, and the three are taken together, with the
 states following through their responses: ``d_s = d_s0 + D d_theta``.
@@ -44,13 +46,13 @@ import numpy as np
 from .cache import KERNELS
 from .discretize import Discretization
 from .identify import IdentifyOptions, free_indices
+from . import compiler, sweep
 from .linalg import symmetrize
-from .linear import gram, multi_rhs_smooth
 from .model import Model
 from .problem import Data, Weights
 from .quasinewton import precision_status
 from .result import IdentificationResult
-from .smoother import discrete_map, residuals, rollout, smoothing_cost
+from .smoother import residuals, rollout, smoothing_cost
 from .status import Status
 from .uncertainty import ParameterStatistics, parameter_statistics
 
@@ -66,74 +68,118 @@ def _data_cost(model, disc, theta_full, x0, w, data, weights):
     return jnp.where(jnp.isfinite(J), J, jnp.inf), xs, nu
 
 
-@partial(jax.jit, static_argnames=("model", "disc"))
+@partial(compiler.jit, static_argnames=("model", "disc"))
 def data_cost(model: Model, disc: Discretization, theta_full, x0, w, data: Data, weights: Weights):
     """Scalar J of one segment at ``(theta_full (P,), x0 (n,), w (N-1, q))``, prior excluded
     (``inf`` when not finite): the line search's trial."""
     return _data_cost(model, disc, theta_full, x0, w, data, weights)[0]
 
 
-def _jacobians(model, disc, theta_full, idx, xs, w, data):
-    """A, G, Ft (d f_d by x, w, free theta) and H, Ht (d(E h + b) by x, free theta), each map
-    differentiated once with all its tangents together; missing output rows zeroed."""
-    f_d = discrete_map(model, disc)
+@jax.tree_util.register_pytree_node_class
+class _StepCarry:
+    """What :func:`joint_step` needs of a segment's sweep: arrays, with the model static.
 
-    def step(x, wk, tf, u0, u1, t, dt):
-        return f_d(x, u0, u1, wk, model.split(theta_full.at[idx].set(tf))[0], t, dt)
+    The forward pass of :func:`joint_step` evaluates the output Jacobian of the model (the
+    state part of the predicted decrease) and cuts the samples into the sweep's blocks; the
+    model and the block size are therefore part of the carry's tree structure (static under
+    ``jit``), the arrays its leaves. ``carry[key]`` reads an array.
+    """
 
-    def out(x, tf, u, t):
-        return model.outputs_with_errors(x, u, theta_full.at[idx].set(tf), t)
+    def __init__(self, model: Model, block: int, arrays: dict):
+        self.model, self.block, self.arrays = model, block, arrays
 
-    tf0 = theta_full[idx]
-    A, G, Ft = jax.vmap(jax.jacfwd(step, argnums=(0, 1, 2)), in_axes=(0, 0, None, 0, 0, 0, 0))(
-        xs[:-1], w, tf0, data.u[:-1], data.u[1:], data.t[:-1], data.dt
-    )
-    H, Ht = jax.vmap(jax.jacfwd(out, argnums=(0, 1)), in_axes=(0, None, 0, 0))(xs, tf0, data.u, data.t)
-    m = data.mask[:, :, None]
-    return A, G, jnp.where(m, H, 0.0), Ft, jnp.where(m, Ht, 0.0)
+    def __getitem__(self, key):
+        return self.arrays[key]
+
+    def tree_flatten(self):
+        return (self.arrays,), (self.model, self.block)
+
+    @classmethod
+    def tree_unflatten(cls, aux, children):
+        return cls(aux[0], aux[1], children[0])
 
 
-@partial(jax.jit, static_argnames=("model", "disc", "free"))
+@partial(compiler.jit, static_argnames=("model", "disc", "free"))
 def joint_sweep(model: Model, disc: Discretization, free: tuple, theta_full, x0, w, data: Data, weights: Weights):
     """One sweep of one segment at ``(theta_full (P,), x0 (n,), w (N-1, q))``.
 
     Returns ``(out, carry)``: ``out`` holds ``J`` (the segment's cost, prior excluded), ``M``
     (k, k) and ``g`` (k,), the segment's Gauss-Newton information and gradient in the free
     parameters ``free`` (prior excluded), ``xs`` (N, n) and ``nu`` (N, m) at the point;
-    ``carry`` is what :func:`joint_step` needs to give the segment's step for a ``d_theta``."""
-    idx = jnp.asarray(free)
-    J, xs, nu = _data_cost(model, disc, theta_full, x0, w, data, weights)
-    A, G, H, Ft, Ht = _jacobians(model, disc, theta_full, idx, xs, w, data)
-    Q_sqrt = weights.Q_sqrt
-    Gt = jnp.einsum("kiq,qr->kir", G, Q_sqrt)
-    Gw = jnp.einsum("kiq,kq->ki", G, w)
-    k = len(free)
-    n = A.shape[1]
-    C = jnp.concatenate([-Gw[:, :, None], Ft], axis=2)
-    Rho = jnp.concatenate([nu[:, :, None], -Ht], axis=2)
+    ``carry`` is what :func:`joint_step` needs to give the segment's step for a ``d_theta``.
+
+    Only the backward half of the sweep runs here (:func:`smoothid.engine.sweep.backward`):
+    block by block it linearises the discrete map and the outputs (A6, A22), runs the
+    measurement (A9, A10) and time downdates (A11 to A14) for the state column and one column
+    per free parameter, and accumulates the Gram matrix of their optimal residuals, which
+    closes with the initial-state prior (A15) into ``M`` and ``g``. So the parameter step is
+    known before any forward pass, and the forward smoother (A16 to A18) runs once, in
+    :func:`joint_step`, on two columns instead of ``k + 1``. The carry keeps per sample what
+    that forward pass needs (``Phi``, ``c``, ``K A``, ``a``, ``S``, the state column of ``Y``),
+    no Jacobian.
+    """
+    n, k = model.n, len(free)
+    xs = rollout(model, disc, x0, w, theta_full, data)  # A1, A20
+    blocks = sweep.make_blocks(xs, w, data)
+    S0, Y0, Cc, nu, stored = sweep.backward(model, disc, free, True, theta_full, xs, w, data, weights,
+                                            keep=True, gram=True, keep_y=1, blocks=blocks)
+    # nu is masked like residuals(): the same J as data_cost (Eq. 3 without the prior).
+    J = smoothing_cost(x0, w, nu, weights)
+    J = jnp.where(jnp.isfinite(J), J, jnp.inf)
     E0 = jnp.concatenate([(weights.x0 - x0)[:, None], jnp.zeros((n, k))], axis=1)
-    dX, V, S, Y = multi_rhs_smooth(A, Gt, H, weights.R_inv, weights.P0_inv, C, Rho, E0)
-    Gm = gram(dX, V, H, weights.R_inv, weights.P0_inv, Rho, E0)
-    # Predicted decrease of the state part (A8 with theta fixed).
-    Q_pinv_sqrt = jnp.linalg.pinv(Q_sqrt, hermitian=True)
-    dv0 = V[:, :, 0] - w @ Q_pinv_sqrt
-    Hdx0 = jnp.einsum("kmi,ki->km", H, dX[:, :, 0])
-    pred_s = 0.5 * (dX[0, :, 0] @ weights.P0_inv @ dX[0, :, 0] + jnp.sum(dv0 * dv0)
-                    + jnp.sum(Hdx0 * Hdx0 * weights.R_inv[None, :]))
-    lam = jnp.einsum("kij,kj->ki", S, dX[:, :, 0]) - Y[:, :, 0]  # A18 of the state column
+    Gm = sweep.gram_from(Cc, S0, Y0, weights.P0_inv, E0)
+    dX0 = sweep.initial_correction(S0, Y0, weights.P0_inv, E0)  # A15, every column
     out = dict(J=J, M=symmetrize(Gm[1:, 1:]), g=Gm[1:, 0], xs=xs, nu=nu)
-    carry = dict(dX0=dX[0], V=V, Q_sqrt=Q_sqrt, w=w, pred_s=pred_s, lam=lam)
+    B, _ = sweep.blocking(data.N)
+    carry = _StepCarry(model, B, dict(
+        stored=stored, dX0=dX0, xs=xs, w=w, u=data.u, t=data.t, mask=data.mask, theta_full=theta_full,
+        R_inv=weights.R_inv, P0_inv=weights.P0_inv, Q_sqrt=weights.Q_sqrt,
+    ))
     return out, carry
 
 
-@jax.jit
+@compiler.jit
 def joint_step(carry, d_theta):
     """The segment's step for the parameter step ``d_theta`` (k,): ``dx0`` (n,), ``dw``
     (N-1, q), ``pred_s`` (the predicted decrease of its state part) and ``lam`` (N, n), the
-    costates (A18) of the state problem."""
-    dx0 = carry["dX0"][:, 0] + carry["dX0"][:, 1:] @ d_theta
-    v_new = carry["V"][:, :, 0] + jnp.einsum("kqp,p->kq", carry["V"][:, :, 1:], d_theta)
-    return dict(dx0=dx0, dw=v_new @ carry["Q_sqrt"] - carry["w"], pred_s=carry["pred_s"], lam=carry["lam"])
+    costates (A18) of the state problem.
+
+    The forward smoother (A15 to A17) of the sweep's backward pass, with two columns: the
+    state problem (for the costates and the predicted decrease) and the combined step
+    ``d_s0 + D d_theta`` (the responses are linear in the columns, so combining the forcing
+    ``c``, ``a`` and the initial corrections first gives the same step as combining the
+    solutions afterwards).
+    """
+    model, a = carry.model, carry.arrays
+    st, xs, w = a["stored"], a["xs"], a["w"]
+    N, k = xs.shape[0], d_theta.shape[0]
+    coef = jnp.concatenate([jnp.ones(1, d_theta.dtype), d_theta])
+    two = jnp.stack([jnp.eye(k + 1, dtype=d_theta.dtype)[0], coef], axis=1)  # (r, 2)
+    st2 = dict(Phi=st["Phi"], c=jnp.einsum("abir,rs->abis", st["c"], two), KA=st["KA"],
+               a=jnp.einsum("abqr,rs->abqs", st["a"], two), S=st["S"], Y=st["Y"])
+    dX0 = a["dX0"] @ two
+    # The block inputs of the forward pass; dt and z are not read by it (XLA drops them).
+    src = dict(xs=xs, w=w, u=a["u"], t=a["t"], dt=jnp.zeros((N - 1,), xs.dtype),
+               z=jnp.zeros(a["mask"].shape, xs.dtype), mask=a["mask"], B=carry.block)
+    blocks = (dict(block=jnp.arange(st["Phi"].shape[0], dtype=jnp.int32)), src)
+    out_jvp = sweep.output_jvp(model)
+    theta_full, R_inv = a["theta_full"], a["R_inv"]
+
+    def post(blk, stb, dX, acc):
+        V = stb["a"] - jnp.einsum("bqj,bjs->bqs", stb["KA"], dX)  # A16, whitened, both columns
+        lam = sweep.symmetric_matvec(stb["S"], dX[:, :, 0]) - stb["Y"][:, :, 0]  # A18, state column
+        (Hdx,) = out_jvp(blk["x"], dX[:, :, 0].T, blk["u0"], blk["t"], theta_full)
+        Hdx = jnp.where(blk["mask"], Hdx, 0.0)
+        return (V, lam), acc + jnp.sum(Hdx * Hdx * R_inv[:, None])
+
+    (V, lam), hdx2 = sweep.forward_blocks(st2, blocks, dX0, post, jnp.zeros((), xs.dtype))  # A17
+    V = sweep.unblock(V, N - 1)
+    lam = sweep.unblock(lam, N)
+    Q_sqrt = a["Q_sqrt"]
+    # Predicted decrease of the state part (A8 with theta fixed).
+    dv0 = V[:, :, 0] - w @ jnp.linalg.pinv(Q_sqrt, hermitian=True)
+    pred_s = 0.5 * (dX0[:, 0] @ a["P0_inv"] @ dX0[:, 0] + jnp.sum(dv0 * dv0) + hdx2)
+    return dict(dx0=dX0[:, 1], dw=V[:, :, 1] @ Q_sqrt - w, pred_s=pred_s, lam=lam)
 
 
 @dataclass(frozen=True, eq=False)
