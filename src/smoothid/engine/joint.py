@@ -257,10 +257,11 @@ class _Group:
             args = (_stack([thetas[i] for i in members]), _stack([x0s[i] for i in members]),
                     _stack([ws[i] for i in members]), self.data, self.weights)
             k = len(members)
-            self._sweep = KERNELS.get(("joint-sweep-batch", model, disc, free, shapes, k), lambda: jax.jit(
-                jax.vmap(partial(joint_sweep, model, disc, free))).lower(*args).compile())
-            self._cost = KERNELS.get(("data-cost-batch", model, disc, shapes, k), lambda: jax.jit(
-                jax.vmap(partial(data_cost, model, disc))).lower(*args).compile())
+            # compiler options belong to the outermost jit: vmap the functions jit wraps
+            self._sweep = KERNELS.get(("joint-sweep-batch", model, disc, free, shapes, k), lambda: compiler.jit(
+                jax.vmap(partial(joint_sweep.__wrapped__, model, disc, free))).lower(*args).compile())
+            self._cost = KERNELS.get(("data-cost-batch", model, disc, shapes, k), lambda: compiler.jit(
+                jax.vmap(partial(data_cost.__wrapped__, model, disc))).lower(*args).compile())
             self._step = _batched_step
         else:
             self.data, self.weights = first.data, first.weights
@@ -297,7 +298,7 @@ class _Group:
         return [float(v) for v in np.atleast_1d(np.asarray(out))]
 
 
-_batched_step = jax.jit(jax.vmap(joint_step))
+_batched_step = compiler.jit(jax.vmap(joint_step.__wrapped__))
 
 
 def identify_segments(segments: Sequence[JointSegment], per_segment=frozenset(),
