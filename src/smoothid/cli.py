@@ -474,7 +474,16 @@ def main(argv: list[str] | None = None) -> int:
     _ARGV = list(sys.argv[1:] if argv is None else argv)
     _enable_compilation_cache()
     try:
-        rv = app(args=_ARGV, prog_name="smoothid", standalone_mode=False)
+        return _main(_ARGV)
+    finally:  # an in-process caller (a test, a notebook) must not see this command line again
+        _ARGV = None
+
+
+def _main(args: list[str]) -> int:
+    from typer._click import exceptions as click_exceptions
+
+    try:
+        rv = app(args=args, prog_name="smoothid", standalone_mode=False)
     except click_exceptions.NoArgsIsHelpError as exc:
         _line(sys.stdout, exc.ctx.get_help() if exc.ctx is not None else "")
         return 0
