@@ -57,8 +57,9 @@ def test_check_writes_the_documented_outputs(case, tmp_path):
 def test_estimate_option_overrides_the_configuration(case, tmp_path):
     _, folder = case
     res = runner.invoke(app, ["check", str(folder / "flight.csv"), "--config", str(folder / "config.toml"),
-                              "--estimate", "p.bias,q.bias,r.bias", "--out", str(tmp_path), "--quiet"])
-    assert res.exit_code == 0, res.stderr
+                              "--estimate", "p.bias,q.bias,r.bias", "--out", str(tmp_path), "--quiet",
+                              "--max-iterations", "1"])  # which parameters, not their values, is the point
+    assert res.exit_code in (0, 3), res.stderr
     assert set(json.loads((tmp_path / "parameters.json").read_text())["parameters"]) == {"p.bias", "q.bias", "r.bias"}
 
 
