@@ -111,7 +111,7 @@ def test_noise_key_not_a_channel(tmp_path):
         ("[channels]\nax = { column = 'X', unit = 'deg' }\n", "[channels.ax] unit 'deg' is not an acceleration"),
         ("[channels]\ntime = { column = 'X', sign = -1 }\n", "[channels.time] sign must be 1"),
         ("[segment]\nfrom = 10\nto = 5\n", "[segment] 'from' (10.0) must be less than 'to' (5.0)"),
-        ("[segment]\nstart = 10\n", "[segment] unknown key 'start' (expected one of from, to, auto)"),
+        ("[segment]\nstart = 10\n", "[segment] unknown key 'start' (expected one of from, to, auto, max_gap)"),
         ("[segment]\nauto = 'yes'\n", "[segment] key 'auto': expected true or false"),
         ("[gnss]\nreference = [95, 0, 0]\n", "[gnss] key 'reference': latitude/longitude out of range"),
         ("[gnss]\nref = [50, 0, 0]\n", "[gnss] unknown key 'ref'"),

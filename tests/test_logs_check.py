@@ -38,7 +38,9 @@ def test_octorotor_flight_checks_with_the_preset_alone(tmp_path):
 
 @pytest.mark.skipif(not ULOG.exists(), reason="shared flight logs not present")
 def test_ulog_onboard_biases_appear_beside_the_identified_ones(tmp_path):
-    res = runner.invoke(app, ["check", str(ULOG), "--out", str(tmp_path), "--quiet"])
+    # --from: the log's first IMU sample lies 160 ms (33 intervals) before the next, a gap the
+    # check refuses (tests/test_hostile.py); the rest is one stretch
+    res = runner.invoke(app, ["check", str(ULOG), "--from", "20.4", "--out", str(tmp_path), "--quiet"])
     assert res.exit_code in (0, 3), res.stderr
     html = (tmp_path / "report.html").read_text()
     assert "Onboard estimator biases" in html

@@ -61,7 +61,12 @@ class Quantity:
         display: the unit tables and figures use (Table 1 of the paper: deg/s, deg, g).
         display_factor: display value = SI value * display_factor.
         noise_floor: smallest noise standard deviation used (SI), so that noise-free data stay
-            solvable.
+            solvable; also the smallest a ``[noise]`` entry may give.
+        noise_ceiling: largest noise standard deviation a ``[noise]`` entry may give (SI): a
+            sensor noisier than this measures nothing (docs/reliability.md).
+        limit: largest magnitude a sample may have (SI). Beyond it a value is not a
+            measurement but a corrupt cell (1e308, a range of 1e300) and the record is refused
+            before any computation; well above anything a flight records (docs/reliability.md).
     """
 
     name: str
@@ -69,16 +74,18 @@ class Quantity:
     display: str
     display_factor: float
     noise_floor: float
+    noise_ceiling: float
+    limit: float
 
 
 QUANTITIES: dict[str, Quantity] = {
     q.name: q
     for q in (
-        Quantity("angle", "rad", "deg", 1.0 / _DEG, 1e-7),
-        Quantity("angular_rate", "rad/s", "deg/s", 1.0 / _DEG, 1e-8),
-        Quantity("acceleration", "m/s^2", "g", 1.0 / STANDARD_GRAVITY, 1e-7),
-        Quantity("length", "m", "m", 1.0, 1e-5),
-        Quantity("speed", "m/s", "m/s", 1.0, 1e-6),
+        Quantity("angle", "rad", "deg", 1.0 / _DEG, 1e-7, math.pi, 1e4),
+        Quantity("angular_rate", "rad/s", "deg/s", 1.0 / _DEG, 1e-8, 10.0, 1e3),
+        Quantity("acceleration", "m/s^2", "g", 1.0 / STANDARD_GRAVITY, 1e-7, 100.0, 1e4),
+        Quantity("length", "m", "m", 1.0, 1e-5, 1e4, 1e8),
+        Quantity("speed", "m/s", "m/s", 1.0, 1e-6, 1e3, 1e5),
     )
 }
 
@@ -102,6 +109,9 @@ class Channel:
             value (m/s): an angle of the velocity vector is undefined at rest.
         gate: ``"airspeed"`` or ``"ground_speed"``.
         site: radar site for radar channels, else None.
+        span: for angles, the largest magnitude the quantity can have in radians (pi for a
+            roll angle, pi/2 for pitch and elevation, one turn for a heading); a sample beyond
+            it is not in radians, most likely degrees (:mod:`smoothid.io.plausibility`).
     """
 
     name: str
@@ -115,6 +125,7 @@ class Channel:
     gated_below_speed: float | None = None
     gate: Literal["airspeed", "ground_speed"] | None = None
     site: str | None = None
+    span: float | None = None
 
     @property
     def angle(self) -> bool:
@@ -138,6 +149,14 @@ class Channel:
         return QUANTITIES[self.quantity].noise_floor
 
     @property
+    def noise_ceiling(self) -> float:
+        return QUANTITIES[self.quantity].noise_ceiling
+
+    @property
+    def limit(self) -> float:
+        return QUANTITIES[self.quantity].limit
+
+    @property
     def label(self) -> str:
         """Description followed by the name, e.g. ``"Roll rate p"``."""
         return f"{self.description} {self.name}" if self.site is None else self.description
@@ -146,6 +165,9 @@ class Channel:
 #: Air data are not used below this airspeed, ground course below this ground speed (m/s).
 AIRDATA_MIN_SPEED = 3.0
 COURSE_MIN_SPEED = 3.0
+
+_PI = math.pi
+_TURN = 2.0 * math.pi
 
 _ENTRIES = (
     # inputs, Eqs. (13)-(15)
@@ -156,15 +178,15 @@ _ENTRIES = (
     Channel("ay", "input", "acceleration", "Lateral accelerometer", "accelerations"),
     Channel("az", "input", "acceleration", "Vertical accelerometer", "accelerations"),
     # outputs, Eq. (18) and the sensors of autopilot logs
-    Channel("phi", "output", "angle", "Roll attitude", "attitudes", "phi"),
-    Channel("theta", "output", "angle", "Pitch attitude", "attitudes", "theta"),
-    Channel("psi", "output", "angle", "Yaw attitude", "attitudes", "psi", heading=True),
+    Channel("phi", "output", "angle", "Roll attitude", "attitudes", "phi", span=_PI),
+    Channel("theta", "output", "angle", "Pitch attitude", "attitudes", "theta", span=_PI / 2),
+    Channel("psi", "output", "angle", "Yaw attitude", "attitudes", "psi", heading=True, span=_TURN),
     Channel("V", "output", "speed", "Airspeed", "velocity", "airspeed",
             gated_below_speed=AIRDATA_MIN_SPEED, gate="airspeed"),
     Channel("alpha", "output", "angle", "Angle of attack", "air_angles", "alpha",
-            gated_below_speed=AIRDATA_MIN_SPEED, gate="airspeed"),
+            gated_below_speed=AIRDATA_MIN_SPEED, gate="airspeed", span=_PI),
     Channel("beta", "output", "angle", "Sideslip angle", "air_angles", "beta",
-            gated_below_speed=AIRDATA_MIN_SPEED, gate="airspeed"),
+            gated_below_speed=AIRDATA_MIN_SPEED, gate="airspeed", span=_PI),
     Channel("x", "output", "length", "North position", "position", "north"),
     Channel("y", "output", "length", "East position", "position", "east"),
     Channel("h", "output", "length", "Height", "position", "height"),
@@ -174,7 +196,7 @@ _ENTRIES = (
     Channel("h_baro", "output", "length", "Barometric height", "position", "height", datum=True),
     Channel("gs", "output", "speed", "GNSS ground speed", "track", "ground_speed"),
     Channel("course", "output", "angle", "GNSS course over ground", "track", "course", heading=True,
-            gated_below_speed=COURSE_MIN_SPEED, gate="ground_speed"),
+            gated_below_speed=COURSE_MIN_SPEED, gate="ground_speed", span=_TURN),
     Channel("hagl", "output", "length", "Height above ground (laser or radio altimeter)", "position", "height",
             datum=True),
 )
@@ -185,11 +207,11 @@ INPUTS: tuple[str, ...] = tuple(c.name for c in _ENTRIES if c.role == "input")
 OUTPUTS: tuple[str, ...] = tuple(c.name for c in _ENTRIES if c.role == "output")
 CANONICAL: tuple[str, ...] = INPUTS + OUTPUTS
 
-#: Radar channel suffix -> (quantity, measurement function, heading).
+#: Radar channel suffix -> (quantity, measurement function, heading, span).
 _RADAR = {
-    "range": ("length", "radar_range", False),
-    "bearing": ("angle", "radar_bearing", True),
-    "elevation": ("angle", "radar_elevation", False),
+    "range": ("length", "radar_range", False, None),
+    "bearing": ("angle", "radar_bearing", True, 2.0 * math.pi),
+    "elevation": ("angle", "radar_elevation", False, math.pi / 2),
 }
 RADAR_SUFFIXES: tuple[str, ...] = tuple(_RADAR)
 
@@ -231,9 +253,9 @@ def channel(name: str) -> Channel:
     if rs is None:
         raise ValueError(f"unknown channel {name!r}{suggest(name, CANONICAL)}")
     site, suffix = rs
-    quantity_name, measurement, heading = _RADAR[suffix]
+    quantity_name, measurement, heading, span = _RADAR[suffix]
     return Channel(name, "output", quantity_name, f"Radar {site} {suffix}", f"radar:{site}", measurement,
-                   heading=heading, site=site)
+                   heading=heading, site=site, span=span)
 
 
 def is_channel(name: str, sites: Iterable[str] = ()) -> bool:

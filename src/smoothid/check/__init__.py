@@ -21,6 +21,7 @@ from smoothid.engine.discretize import Discretization
 from smoothid.engine.identify import IdentifyOptions
 from smoothid.errors import InputError
 from smoothid.io import Config, load_config, read_record
+from smoothid.io.plausibility import check_record
 from smoothid.methods import METHODS
 
 from .noise import NoiseLevel, estimate_noise_sigma
@@ -100,6 +101,7 @@ def check(
         config = load_config(config)
     config = config.merge_estimate(estimate)
     record = read_record(source, config, format=format, t_from=t_from, t_to=t_to, allow_truncated=allow_truncated)
+    check_record(record, config)  # the input contract: gaps, units (docs/reliability.md)
     problem = build_problem(record, config)
     opts = options.identify
     problem, res, relaxations = identify_check(problem, method, opts, options.relax_noise, progress)

@@ -200,4 +200,5 @@ def assemble(
         onboard_biases=onboard_biases,
         notes=notes,
         row_label=lambda i: f"IMU sample {i + 1}",
+        units={c: "log preset" for c in ("time", *data)},
     )

@@ -117,6 +117,8 @@ def table_to_record(
             f"{source}: no 'time' {noun} (expected a {noun} 'time' in seconds, or [channels] "
             f"time = {{ column = ... }})"
         )
+    source_columns = {ch: key for ch, (key, _u, _s, _f) in plan.items()}
+    source_units = {ch: unit for ch, (_k, unit, _s, _f) in plan.items()}
     key, unit, _sign, scale = plan.pop("time")
     where = f"{source}: {noun} '{key}'"
     time = _numeric(columns[key], source, noun, key, row_label) * (scale * si_factor(unit, "time", where))
@@ -149,5 +151,6 @@ def table_to_record(
             f"(inputs p, q, r, ax, ay, az are required, by name or via [channels])"
         )
     return finish(
-        source, time, data, config, t_from=t_from, t_to=t_to, auto_segment=False, notes=notes, row_label=row_label
+        source, time, data, config, t_from=t_from, t_to=t_to, auto_segment=False, notes=notes, row_label=row_label,
+        columns=source_columns, units=source_units, noun=noun,
     )

@@ -23,6 +23,10 @@ Every key is optional and unknown keys are rejected. Example::
     from = 120.0
     to = 300.0
     auto = true          # autopilot logs: pick the airborne segment if from/to are absent
+    max_gap = 4.5        # a time step above this multiple of the median IMU interval is a gap
+
+    [plausibility]
+    enabled = true       # refuse angles that look like degrees, time in ms, accelerations in g
 
     [gnss]
     reference = [52.1, 4.3, 12.0]       # lat deg, lon deg, alt m
@@ -52,7 +56,7 @@ from pydantic import (
 )
 
 from smoothid.errors import InputError
-from smoothid.channels import INPUTS, known_channels, radar_channels
+from smoothid.channels import INPUTS, channel, known_channels, radar_channels
 from smoothid.io.units import check_unit
 
 __all__ = [
@@ -63,7 +67,11 @@ __all__ = [
     "ChannelMap",
     "SegmentSection",
     "GnssSection",
+    "PlausibilitySection",
     "DEFAULT_ESTIMATE",
+    "DEFAULT_MAX_GAP",
+    "MAX_POSITION",
+    "MAX_LEVER_ARM",
     "check_parameter",
     "config_from_dict",
     "load_config",
@@ -73,6 +81,21 @@ DEFAULT_ESTIMATE: tuple[str, ...] = tuple(f"{c}.bias" for c in INPUTS)
 _RADAR_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _PARAM_KINDS = ("bias", "scale")
 _Vec3 = tuple[StrictFloat, StrictFloat, StrictFloat]
+#: A step of the IMU time base above this multiple of its median interval is a gap
+#: (``[segment] max_gap``). Measured on the VSRA case at 20 Hz with the gap at its most
+#: dynamic moment (the roll-in): steps of 4 medians left every estimate where it was, 5 moved
+#: them by up to 4.5 standard errors and 10 by 25 (docs/reliability.md).
+DEFAULT_MAX_GAP = 4.5
+#: Largest |north|, |east|, |up| of a radar site about the local origin, m (beyond the Earth's
+#: radius a tangent plane means nothing), and of the air-data lever arm, m.
+MAX_POSITION = 1e7
+MAX_LEVER_ARM = 100.0
+
+
+def _bounded(v, limit: float, what: str):
+    if v is not None and any(abs(x) > limit for x in v):
+        raise ValueError(f"each component must be within +-{limit:g} m ({what}), got {list(v)}")
+    return v
 
 
 class _Section(BaseModel):
@@ -90,11 +113,21 @@ class RadarSite(_Section):
 
     position: _Vec3  # north, east, up about the local origin, m
 
+    @field_validator("position")
+    @classmethod
+    def _in_range(cls, v):
+        return _bounded(v, MAX_POSITION, "north, east, up of the site")
+
 
 class AirdataSection(_Section):
     """``[airdata]``: air-data boom position."""
 
     lever_arm: _Vec3 = (0.0, 0.0, 0.0)  # body x, y, z, m
+
+    @field_validator("lever_arm")
+    @classmethod
+    def _in_range(cls, v):
+        return _bounded(v, MAX_LEVER_ARM, "body x, y, z from the c.g.")
 
 
 class ChannelMap(_Section):
@@ -114,11 +147,14 @@ class ChannelMap(_Section):
 
 
 class SegmentSection(_Section):
-    """``[segment]``: time window to analyse (s); ``auto`` enables airborne detection for logs."""
+    """``[segment]``: time window to analyse (s); ``auto`` enables airborne detection for logs;
+    ``max_gap``: a step of the IMU time base above this multiple of its median interval is a
+    gap, and a record with a gap is refused (the model would integrate the rates across it)."""
 
     from_: StrictFloat | None = Field(default=None, alias="from")
     to: StrictFloat | None = None
     auto: StrictBool = True
+    max_gap: StrictFloat = Field(default=DEFAULT_MAX_GAP, ge=2.0, le=1e6)
 
     @model_validator(mode="after")
     def _ordered(self):
@@ -142,7 +178,18 @@ class GnssSection(_Section):
     def _latlon(cls, v):
         if v is not None and not (-90.0 <= v[0] <= 90.0 and -180.0 <= v[1] <= 360.0):
             raise ValueError(f"latitude/longitude out of range: {v[0]}, {v[1]}")
+        if v is not None and not (-1e4 <= v[2] <= 1e5):
+            raise ValueError(f"altitude out of range: {v[2]} m (expected -10000 to 100000 m)")
         return v
+
+
+class PlausibilitySection(_Section):
+    """``[plausibility]``: the unit checks before identification (angles beyond their range,
+    a time step of milliseconds, accelerations in g, a vertical accelerometer of the wrong
+    sign; docs/reliability.md). ``enabled = false`` turns them off for a record that really is
+    unusual (sustained inverted flight); the checks of finite values, gaps and ranges stay."""
+
+    enabled: StrictBool = True
 
 
 def _channel_list(names: Iterable[str]) -> str:
@@ -170,6 +217,7 @@ class Config(_Section):
     channels: dict[str, ChannelMap] = Field(default_factory=dict)
     segment: SegmentSection = SegmentSection()
     gnss: GnssSection = GnssSection()
+    plausibility: PlausibilitySection = PlausibilitySection()
 
     _source: str = PrivateAttr(default="<default configuration>")
 
@@ -184,6 +232,13 @@ class Config(_Section):
                 raise ValueError(f"[noise] key '{key}' is not a channel (expected one of {_channel_list(known)})")
             if not (val > 0.0 and math.isfinite(val)):
                 raise ValueError(f"[noise] key '{key}': expected a positive number, got {val}")
+            ch = channel(key)
+            if not (ch.noise_floor <= val <= ch.noise_ceiling):
+                raise ValueError(
+                    f"[noise] key '{key}': {val:g} {ch.si_unit} is outside {ch.noise_floor:g} to "
+                    f"{ch.noise_ceiling:g} {ch.si_unit} (1-sigma per sample in SI units; a level outside "
+                    "this range is a unit mistake or no measurement at all)"
+                )
         for p in self.estimate.parameters:
             why = check_parameter(p, self.radars)
             if why:
@@ -246,12 +301,13 @@ class Config(_Section):
 
 
 # Allowed keys per table, for "unknown key" messages.
-_TOP_KEYS = ("estimate", "noise", "radars", "airdata", "channels", "segment", "gnss")
+_TOP_KEYS = ("estimate", "noise", "radars", "airdata", "channels", "segment", "gnss", "plausibility")
 _SECTION_KEYS = {
     "estimate": ("parameters",),
     "airdata": ("lever_arm",),
-    "segment": ("from", "to", "auto"),
+    "segment": ("from", "to", "auto", "max_gap"),
     "gnss": ("reference", "velocity"),
+    "plausibility": ("enabled",),
 }
 _NAMED_KEYS = {"radars": ("position",), "channels": ("column", "unit", "sign", "scale")}
 _VEC3_KEYS = {

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from smoothid.errors import InputError
-from smoothid.channels import CANONICAL, INPUTS
+from smoothid.channels import CANONICAL, INPUTS, channel as catalogue_channel
 from smoothid.io.config import Config
 
 __all__ = [
@@ -27,6 +27,8 @@ __all__ = [
 ]
 
 MIN_SAMPLES = 10
+#: Drop reason of a +-inf cell of an output channel: counted, never silently lost.
+NOT_FINITE_CELL = "not finite (inf) in the source"
 #: Said of autopilot logs whose attitude comes from the onboard estimator.
 ESTIMATED_ATTITUDE_NOTE = (
     "phi, theta, psi are the autopilot estimator's outputs, computed from these same gyros: "
@@ -57,6 +59,14 @@ class FlightRecord:
         onboard_biases: the autopilot's own bias estimates, columns ``time`` and
             ``<input>.bias`` (SI), at their own times within the segment; None if not logged.
         notes: what the reader decided (segment, reference point, presets, dropped data).
+        columns: channel (and ``"time"``) -> the source column (or MATLAB variable) it came
+            from, as written: ``"p [deg/s]"``, ``"PRGX"``, ``"DATA:2"`` (tabular formats; empty
+            for logs, whose messages name the channel).
+        noun: what ``columns`` are called in messages: ``"column"`` or ``"variable"``.
+        units: channel (and ``"time"``) -> the unit the source stated for it (a header's
+            ``[unit]`` or ``[channels] unit``), None when it stated none (bare SI). The
+            plausibility checks (:mod:`smoothid.io.plausibility`) only guess a unit for a
+            column whose unit was not stated. Logs state every unit (their preset).
     """
 
     source: str
@@ -65,6 +75,14 @@ class FlightRecord:
     counts: dict[str, dict]
     onboard_biases: pd.DataFrame | None = None
     notes: list[str] = field(default_factory=list)
+    columns: dict[str, str] = field(default_factory=dict)
+    units: dict[str, str | None] = field(default_factory=dict)
+    noun: str = "column"
+
+    def label(self, name: str) -> str:
+        """``column 'p [deg/s]'`` for a tabular source, ``channel 'p'`` otherwise (messages)."""
+        col = self.columns.get(name)
+        return f"{self.noun} '{col}'" if col else f"channel '{name}'"
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
@@ -129,13 +147,27 @@ def finish(
     notes: list[str] | None = None,
     row_label: Callable[[int], str] = lambda i: f"row {i + 1}",
     rows: np.ndarray | None = None,
+    columns: Mapping[str, str] | None = None,
+    units: Mapping[str, str | None] | None = None,
+    noun: str = "column",
 ) -> FlightRecord:
     """Select the segment, validate and build the record.
 
     ``data`` maps channel -> (N,) SI values on ``time`` (NaN = no sample); ``dropped`` holds the
     reader's own per-channel drop reasons; ``rows`` maps each grid index to the source row used
-    in messages (``row_label``).
+    in messages (``row_label``); ``columns`` and ``units`` are stored on the record (see
+    :class:`FlightRecord`).
+
+    Every sample is accounted for: a +-inf cell of an output is dropped and counted with its
+    reason (:data:`NOT_FINITE_CELL`); an input must be finite at every time in the segment; a
+    value beyond its quantity's ``limit`` (the catalogue; 1e308, a range of 1e300) in the
+    segment is an InputError naming the cell.
     """
+    columns = dict(columns or {})
+
+    def column_of(c: str) -> str:
+        return f"{noun} '{columns[c]}'" if c in columns else f"channel '{c}'"
+
     notes = list(notes or [])
     dropped = {k: dict(v) for k, v in (dropped or {}).items()}
     time = np.asarray(time, dtype=np.float64)
@@ -191,9 +223,11 @@ def finish(
         bad = keep & ~np.isfinite(data[c])
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
+            v = float(np.asarray(data[c])[i])
+            what = "has no value" if np.isnan(v) else f"is {v:g} (not finite)"
             raise InputError(
-                f"{source}: input '{c}' has no value at {row_label(int(rows[i]))} "
-                f"(t = {_fmt_t(time[i])} s; inputs need a sample at every time)"
+                f"{source}: input '{c}' {what} at {row_label(int(rows[i]))} "
+                f"(t = {_fmt_t(time[i])} s; inputs need a finite sample at every time)"
             )
 
     # --- channels and counts -----------------------------------------------------------
@@ -203,8 +237,26 @@ def finish(
     counts: dict[str, dict] = {}
     for c in order:
         v = np.asarray(data[c], dtype=np.float64)
-        finite = np.isfinite(v)
+        infinite = np.isinf(v)
         reasons = dict(dropped.get(c, {}))
+        if infinite.any():  # counted, then treated as no sample
+            reasons[NOT_FINITE_CELL] = int(infinite.sum())
+            v = np.where(infinite, np.nan, v)
+        finite = np.isfinite(v)
+        try:
+            limit = catalogue_channel(c).limit
+        except ValueError:
+            limit = None
+        if limit is not None:
+            absurd = keep & finite & (np.abs(v) > limit)
+            if absurd.any():
+                i = int(np.flatnonzero(absurd)[0])
+                ch = catalogue_channel(c)
+                raise InputError(
+                    f"{source}: {column_of(c)}, {row_label(int(rows[i]))} (t = {_fmt_t(time[i])} s): {v[i]:g} "
+                    f"{ch.si_unit} is not a plausible {ch.quantity.replace('_', ' ')} (expected |value| below "
+                    f"{limit:g} {ch.si_unit}); correct the cell or leave it empty"
+                )
         outside = int((finite & ~keep).sum())
         if outside:
             reasons[f"outside segment {seg_text}"] = outside
@@ -230,4 +282,5 @@ def finish(
             biases = None
         elif len(biases) < len(onboard_biases):
             notes.append(f"onboard biases: {len(biases)} of {len(onboard_biases)} estimates fall in the segment")
-    return FlightRecord(source=source, time=t, channels=frame, counts=counts, onboard_biases=biases, notes=notes)
+    return FlightRecord(source=source, time=t, channels=frame, counts=counts, onboard_biases=biases, notes=notes,
+                        columns=columns, units=dict(units or {}), noun=noun)

@@ -1,0 +1,325 @@
+"""The input contract of a check: what a record must satisfy before any identification.
+
+A wrong unit does not make the identification fail: the estimated noise levels absorb it and
+the result looks clean. These checks therefore look at the data alone, independent of
+``[noise]``, and refuse a record (``InputError``, exit 2, one line with the suggested fix)
+when it cannot be what it claims to be (docs/reliability.md lists every check, measured):
+
+* **time base** (:func:`check_time_unit`): a median time step above ``MAX_IMU_INTERVAL`` is
+  too slow for rate gyros; 1000, 10^6 or 10^9 times a plausible step is a time in ms, µs or ns
+  written without its unit. Only for a time column whose unit the source did not state.
+* **gaps** (:func:`find_gaps`, :func:`check_gaps`): a step of the IMU time base above
+  ``[segment] max_gap`` times its median interval. The model would integrate the rates
+  straight across it (measured: a 0.45 s gap in a roll-in moves the VSRA biases by 25
+  standard errors), so the record is refused, naming the gap. The several-manoeuvre problem
+  (issue 11) will split at the gaps :func:`find_gaps` returns instead.
+* **angles** (:func:`check_angles`): a sample beyond its channel's span (the catalogue: pi
+  for roll, pi/2 for pitch and elevation, one turn for a heading) is not in radians; most
+  likely degrees (or centidegrees).
+* **specific force** (:func:`check_specific_force`): over a flight the median magnitude of
+  (ax, ay, az) is about 1 g; a median near 1 is a record in g, near 1000 one in mg, and a
+  median az above +g/2 is a z axis pointing up (or gravity added with the wrong sign).
+* **rates against attitudes** (:func:`check_rate_units`): where the attitudes turn, the Euler
+  rates from the gyros must turn them by as much; 57 times less is gyros in deg/s, 57 times
+  more is attitudes in degrees that stayed inside their span.
+
+``[plausibility] enabled = false`` turns off the unit guesses (time unit, angles, specific
+force, rates) for a record that really is unusual; the gaps are always checked. Finite
+values and magnitudes beyond any measurement are checked by the reader
+(:func:`smoothid.io.record.finish`), for every use of a record.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from smoothid import channels
+from smoothid.errors import InputError
+from smoothid.io.config import DEFAULT_MAX_GAP, Config
+from smoothid.io.record import FlightRecord, _fmt_t
+from smoothid.io.units import parse_header
+
+__all__ = [
+    "Gap",
+    "find_gaps",
+    "check_gaps",
+    "check_time_unit",
+    "check_angles",
+    "check_specific_force",
+    "check_rate_units",
+    "check_record",
+    "MAX_IMU_INTERVAL",
+    "ANGLE_TOLERANCE",
+]
+
+#: A median time step above this (s) is too slow for a record of rate gyros (1 Hz).
+MAX_IMU_INTERVAL = 1.0
+#: The step a time in an unstated unit is compared with: 10 ms (100 Hz), the geometric middle
+#: of the rates flight records have (1 Hz to 10 kHz).
+TYPICAL_IMU_INTERVAL = 1e-2
+_TIME_UNITS = (("ms", 1e-3), ("us", 1e-6), ("ns", 1e-9))
+#: Radians beyond a channel's span allowed before it is called degrees: noise, a bias or a
+#: scale factor may carry a correct sample a little past it (0.1 rad = 5.7 deg).
+ANGLE_TOLERANCE = 0.1
+#: Median |specific force| of a flight, m/s^2, outside which the unit is wrong.
+SPECIFIC_FORCE_RANGE = (4.0, 40.0)
+_DEG = math.pi / 180.0
+_G = channels.STANDARD_GRAVITY
+
+
+@dataclass(frozen=True)
+class Gap:
+    """A gap in the time base: samples ``index`` and ``index + 1`` are ``ratio`` median
+    intervals apart (``t_before`` to ``t_after``, s)."""
+
+    index: int
+    t_before: float
+    t_after: float
+    ratio: float
+
+    @property
+    def duration(self) -> float:
+        return self.t_after - self.t_before
+
+
+def find_gaps(time, max_gap: float = DEFAULT_MAX_GAP) -> list[Gap]:
+    """The steps of ``time`` above ``max_gap`` times its median step, in time order."""
+    t = np.asarray(time, dtype=np.float64)
+    if t.size < 3:
+        return []
+    with np.errstate(over="ignore", invalid="ignore"):
+        d = np.diff(t)
+    med = float(np.median(d))
+    if not (med > 0 and math.isfinite(med)):
+        return []
+    idx = np.flatnonzero(~(d <= max_gap * med))  # NaN or inf steps count as gaps too
+    return [Gap(int(i), float(t[i]), float(t[i + 1]), float(d[i] / med)) for i in idx]
+
+
+def _median_step(record: FlightRecord) -> float:
+    return float(np.median(np.diff(record.time))) if len(record) > 1 else float("nan")
+
+
+def check_gaps(record: FlightRecord, config: Config) -> None:
+    """Refuse a record whose time base has a gap (module docstring)."""
+    max_gap = config.segment.max_gap
+    gaps = find_gaps(record.time, max_gap)
+    if not gaps:
+        return
+    g = max(gaps, key=lambda x: x.ratio)
+    med = _median_step(record)
+    more = f" (the largest of {len(gaps)} gaps)" if len(gaps) > 1 else ""
+    raise InputError(
+        f"{record.source}: gap in the IMU time base: t = {_fmt_t(g.t_before)} s to {_fmt_t(g.t_after)} s, "
+        f"{g.ratio:.0f} times the median interval of {med * 1e3:.3g} ms{more}; the model would integrate the "
+        f"rates across it: split the flight with --from/--to (or raise [segment] max_gap, now {max_gap:g})"
+    )
+
+
+def _fix(record: FlightRecord, c: str, unit: str, scale: float | None = None) -> str:
+    """How to state ``unit`` for channel (or time) ``c`` in this record's source."""
+    key = record.columns.get(c)
+    extra = f", scale = {scale:g}" if scale is not None else ""
+    if key is None:  # an autopilot log: its preset gave the unit
+        return (f"the log's unit does not fit this firmware; map the field with [channels] {c} = "
+                f'{{ column = "MESSAGE.Field", unit = "{unit}"{extra} }} and report the log')
+    name, _unit = parse_header(key)
+    if record.noun == "column" and name == c and scale is None:
+        return f"write the header '{c} [{unit}]'"
+    return f'give the unit in the configuration: [channels] {c} = {{ column = "{name}", unit = "{unit}"{extra} }}'
+
+
+def _labels(record: FlightRecord, names) -> str:
+    """``columns 'ax', 'ay', 'az'`` (or ``channels ...``) for messages."""
+    cols = [record.columns.get(c) for c in names]
+    if all(cols):
+        return f"{record.noun}s " + ", ".join(f"'{c}'" for c in cols)
+    return "channels " + ", ".join(f"'{c}'" for c in names)
+
+
+def _pi_text(x: float) -> str:
+    k = x / math.pi
+    return "pi" if k == 1 else f"{k:g} pi"
+
+
+def _stated(record: FlightRecord, c: str) -> str | None:
+    return record.units.get(c)
+
+
+def check_time_unit(record: FlightRecord) -> None:
+    """Refuse a time base too slow for rate gyros, naming the unit it most likely is in."""
+    if len(record) < 2:
+        return
+    dt = _median_step(record)
+    if dt <= MAX_IMU_INTERVAL:
+        return
+    label = record.label("time")
+    stated = _stated(record, "time")
+    fits = [(u, f) for u, f in _TIME_UNITS if 1e-5 <= dt * f <= MAX_IMU_INTERVAL]
+    if stated is None and fits:
+        unit, f = min(fits, key=lambda uf: abs(math.log10(dt * uf[1] / TYPICAL_IMU_INTERVAL)))
+        raise InputError(
+            f"{record.source}: {label}: the median time step is {dt:g} s ({1 / dt:.3g} Hz), too slow for rate "
+            f"gyros (at least 1 Hz expected); read as {unit} it is {dt * f * 1e3:.3g} ms ({1 / (dt * f):.4g} Hz): "
+            f"{_fix(record, 'time', unit)}"
+        )
+    raise InputError(
+        f"{record.source}: {label}: the median time step is {dt:g} s ({1 / dt:.3g} Hz), too slow for rate gyros "
+        f"and accelerometers (at least 1 Hz expected); check the time unit"
+        + (f" (stated: {stated})" if stated and stated != "log preset" else "")
+    )
+
+
+def check_angles(record: FlightRecord) -> None:
+    """Refuse an angle channel with a sample beyond its span (not radians: degrees?)."""
+    for c in record.outputs:
+        try:
+            ch = channels.channel(c)
+        except ValueError:
+            continue
+        if ch.span is None:
+            continue
+        v = record.channels[c].to_numpy(dtype=float)
+        ok = np.isfinite(v)
+        if not ok.any():
+            continue
+        a = np.where(ok, np.abs(v), -1.0)
+        i = int(np.argmax(a))
+        vmax = float(a[i])
+        limit = ch.span + ANGLE_TOLERANCE
+        if vmax <= limit:
+            continue
+        what = "heading" if ch.heading else ch.description.lower()
+        span = f"{_pi_text(ch.span)} rad ({ch.span / _DEG:g} deg, the largest {what})"
+        stated = _stated(record, c)
+        head = (f"{record.source}: {record.label(c)}: {c} reaches {v[i]:.4g} at t = {_fmt_t(record.time[i])} s, "
+                f"beyond {span}")
+        if stated is not None:
+            raise InputError(f"{head} rad after conversion from {stated}; check the unit (and the scale)")
+        if vmax * _DEG <= limit:
+            raise InputError(f"{head}: the values look like degrees; {_fix(record, c, 'deg')}")
+        if vmax * _DEG / 100.0 <= limit:
+            raise InputError(f"{head}: the values look like centidegrees; {_fix(record, c, 'cdeg')}")
+        raise InputError(f"{head}, even read as degrees; check the unit of the column")
+
+
+def check_specific_force(record: FlightRecord) -> None:
+    """Refuse accelerations whose flight median is not about 1 g, or a z axis pointing up."""
+    acc = record.channels[["ax", "ay", "az"]].to_numpy(dtype=float)
+    mag = float(np.median(np.linalg.norm(acc, axis=1)))
+    stated = {c: _stated(record, c) for c in ("ax", "ay", "az")}
+    label = _labels(record, ("ax", "ay", "az"))
+    lo, hi = SPECIFIC_FORCE_RANGE
+    if not lo <= mag <= hi:
+        head = (f"{record.source}: {label}: the median magnitude of the specific force is {mag:.4g} m/s^2, "
+                f"not about 9.81 m/s^2 (1 g) as over any flight")
+        given = {u for u in stated.values() if u is not None}
+        if given:
+            raise InputError(f"{head} after conversion from {', '.join(sorted(given))}; check the unit")
+        if lo <= mag * _G <= hi:
+            raise InputError(f"{head}: the values look like g; {_fix(record, 'ax', 'g')} (and ay, az)")
+        if lo <= mag * _G * 1e-3 <= hi:
+            raise InputError(f"{head}: the values look like mg; {_fix(record, 'ax', 'mg')} (and ay, az)")
+        raise InputError(f"{head}; check the unit of the accelerometers")
+    az = float(np.median(acc[:, 2]))
+    if az > 0.5 * _G:
+        raise InputError(
+            f"{record.source}: {record.label('az')}: the median of az is {az:+.3g} m/s^2; the specific force along "
+            "body z (down) is about -9.81 m/s^2 in level flight, so this z axis points up or gravity was added "
+            f'with the wrong sign: flip it with [channels] az = {{ column = "{_source_name(record, "az")}", sign = -1 }} '
+            "(a z-up frame also flips y), or set [plausibility] enabled = false for inverted flight"
+        )
+
+
+def _source_name(record: FlightRecord, c: str) -> str:
+    key = record.columns.get(c)
+    return parse_header(key)[0] if key else "MESSAGE.Field"
+
+
+def _euler_rates(phi, theta, p, q, r):
+    """Euler angle rates (Eq. 13) from body rates, at the given attitudes."""
+    sp, cp = np.sin(phi), np.cos(phi)
+    ct = np.cos(theta)
+    ct = np.where(np.abs(ct) < 1e-3, np.copysign(1e-3, ct), ct)
+    phid = p + (q * sp + r * cp) * np.sin(theta) / ct
+    thetad = q * cp - r * sp
+    psid = (q * sp + r * cp) / ct
+    return phid, thetad, psid
+
+
+#: The rate check is made only when the gyros predict at least this much rotation of the
+#: attitudes (rad, summed over the record) and it correlates with what they do.
+RATE_CHECK_MIN_ROTATION = 1.0
+RATE_CHECK_MIN_CORRELATION = 0.8
+
+
+def rate_ratio(record: FlightRecord) -> tuple[float, float, float]:
+    """``(slope, correlation, predicted rotation)``: the attitude increments between
+    consecutive attitude samples regressed on the increments the gyros predict (Euler rates
+    integrated over the same interval). About 1 for a consistent record; NaN without
+    attitudes."""
+    ch = record.channels
+    if not {"phi", "theta"} <= set(ch.columns):
+        return float("nan"), float("nan"), 0.0
+    names = ["phi", "theta"] + (["psi"] if "psi" in ch.columns else [])
+    att = ch[names].to_numpy(dtype=float)
+    have = np.all(np.isfinite(att), axis=1)
+    if have.sum() < 10:
+        return float("nan"), float("nan"), 0.0
+    filled = ch[names].ffill().bfill().to_numpy(dtype=float)  # the last attitude held between samples
+    p, q, r = (ch[c].to_numpy(dtype=float) for c in ("p", "q", "r"))
+    rates = np.column_stack(_euler_rates(filled[:, 0], filled[:, 1], p, q, r))[:, : len(names)]
+    dt = np.diff(record.time)
+    cum = np.vstack([np.zeros((1, len(names))), np.cumsum(rates[:-1] * dt[:, None], axis=0)])
+    idx = np.flatnonzero(have)
+    pred = cum[idx[1:]] - cum[idx[:-1]]
+    obs = att[idx[1:]] - att[idx[:-1]]
+    obs = (obs + math.pi) % (2.0 * math.pi) - math.pi  # wrapped increments
+    x, y = pred.ravel(), obs.ravel()
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    sxx = float(x @ x)
+    rotation = float(np.abs(x).sum())
+    if sxx <= 0 or not len(x):
+        return float("nan"), float("nan"), rotation
+    slope = float(x @ y) / sxx
+    syy = float(y @ y)
+    corr = float(x @ y) / math.sqrt(sxx * syy) if syy > 0 else float("nan")
+    return slope, corr, rotation
+
+
+def check_rate_units(record: FlightRecord) -> None:
+    """Refuse gyros in deg/s (or attitudes in degrees) that the range checks let through."""
+    slope, corr, rotation = rate_ratio(record)
+    if not (rotation >= RATE_CHECK_MIN_ROTATION and math.isfinite(corr)):
+        return
+    if abs(corr) < RATE_CHECK_MIN_CORRELATION:
+        return
+    k = 1.0 / _DEG
+    gyros = _labels(record, ("p", "q", "r"))
+    if k / 2.0 <= slope <= 2.0 * k and all(_stated(record, c) is None for c in ("phi", "theta")):
+        raise InputError(
+            f"{record.source}: {_labels(record, ('phi', 'theta'))}: the attitudes change {slope:.3g} "
+            "times faster than the rate gyros turn them (1 expected): they look like degrees; "
+            f"{_fix(record, 'phi', 'deg')} (and theta, psi)"
+        )
+    if 1.0 / (2.0 * k) <= slope <= 2.0 / k and all(_stated(record, c) is None for c in ("p", "q", "r")):
+        raise InputError(
+            f"{record.source}: {gyros}: the attitudes change {1.0 / slope:.3g} times slower than these rates "
+            f"turn them (1 expected): the gyros look like deg/s; {_fix(record, 'p', 'deg/s')} (and q, r)"
+        )
+
+
+def check_record(record: FlightRecord, config: Config) -> None:
+    """All checks of the module docstring, in order; the first failure raises InputError."""
+    plausible = config.plausibility.enabled
+    if plausible:
+        check_time_unit(record)
+    check_gaps(record, config)
+    if plausible:
+        check_angles(record)
+        check_specific_force(record)
+        check_rate_units(record)

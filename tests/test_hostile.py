@@ -1,0 +1,215 @@
+"""Hostile and real-world input (issue 10): never a crash, never a clean-looking wrong answer.
+
+Everything here is refused before any identification: each test builds a record that cannot
+be what it claims (a gap, a unit left out, a corrupt cell, an absurd configuration, a bad
+output folder, too little memory) and expects exit 2 with one line naming the file, the
+column or key, what was expected and the fix. See docs/reliability.md.
+"""
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from smoothid.cli import app
+from smoothid.errors import InputError
+from smoothid.io import config_from_dict, read_record
+
+runner = CliRunner()
+G = 9.80665
+SHARED = Path(os.environ.get("SMOOTHID_SHARED_DATA", Path(__file__).resolve().parents[1] / ".." / "shared" / "data"))
+VTOL = SHARED / "px4_vtol_ground_sample_log_small.ulg"
+QUAD = SHARED / "px4_quad_mission_flight_esc_status.ulg"
+
+
+def _frame(n=1200, dt=0.05):
+    """A level, gently rolling flight at 20 Hz: radians, m/s^2, seconds, all consistent."""
+    t = np.arange(n) * dt
+    phi = 0.3 * np.sin(0.5 * t)
+    return pd.DataFrame({"time": t, "p": 0.15 * np.cos(0.5 * t), "q": 0.0, "r": 0.0, "ax": 0.0, "ay": 0.0,
+                         "az": -G, "phi": phi, "theta": 0.05, "psi": 1.0})
+
+
+def _csv(tmp_path, df, name="flight.csv"):
+    path = tmp_path / name
+    df.to_csv(path, index=False)
+    return str(path)
+
+
+def check_record(rec, cfg):
+    from smoothid.io.plausibility import check_record as run  # imported here: each test fails on its own
+
+    return run(rec, cfg)
+
+
+def find_gaps(t, max_gap):
+    from smoothid.io.plausibility import find_gaps as run
+
+    return run(t, max_gap)
+
+
+def _refused(args, *needles):
+    """exit 2, one line, no traceback, every needle in the message."""
+    res = runner.invoke(app, ["check", *args, "--quiet"])
+    assert res.exit_code == 2, (res.exit_code, res.stdout, res.stderr)
+    err = res.stderr.strip()
+    assert "Traceback" not in res.stderr and "Traceback" not in res.stdout
+    assert err.startswith("smoothid: error:") and "\n" not in err, err
+    for n in needles:
+        assert n in err, (n, err)
+    return err
+
+
+# --- gaps ------------------------------------------------------------------------------
+
+
+def test_find_gaps_returns_each_gap_with_its_times():
+    t = np.concatenate([np.arange(0, 50, 0.05), np.arange(55.0, 60.0, 0.05), np.arange(90.0, 95.0, 0.05)])
+    gaps = find_gaps(t, 10.0)
+    assert [(round(g.t_before, 2), round(g.t_after, 2)) for g in gaps] == [(49.95, 55.0), (59.95, 90.0)]
+    assert gaps[0].ratio == pytest.approx(5.05 / 0.05)
+    assert find_gaps(np.arange(0, 10, 0.01) + 1e-4 * np.sin(np.arange(1000)), 4.5) == []  # jitter is no gap
+
+
+def test_a_five_second_gap_is_refused_naming_it(tmp_path):
+    df = _frame()
+    df = df[~((df.time > 49.96) & (df.time < 54.99))]  # 49.95 s, then 55.0 s
+    _refused([_csv(tmp_path, df), "--out", str(tmp_path / "o")], "gap", "t = 49.95 s to 55 s",
+             "101 times the median interval", "--from/--to", "max_gap")
+
+
+def test_a_gap_below_the_configured_multiple_is_accepted(tmp_path):
+    df = _frame()
+    df = df.drop(index=range(601, 606)).reset_index(drop=True)  # one step of 6 medians
+    rec = read_record(df)
+    with pytest.raises(InputError, match="6 times the median"):
+        check_record(rec, config_from_dict({}))
+    check_record(rec, config_from_dict({"segment": {"max_gap": 8.0}}))
+
+
+@pytest.mark.skipif(not VTOL.is_file(), reason="shared logs not present")
+def test_real_log_with_a_logging_gap_is_refused_naming_it(tmp_path):
+    """The real VTOL log has a 160 ms hole in sensor_combined (33 medians at 200 Hz)."""
+    _refused([str(VTOL), "--out", str(tmp_path / "o")], "gap in the IMU time base", "t = 20.3")
+
+
+@pytest.mark.skipif(not QUAD.is_file(), reason="shared logs not present")
+def test_real_mission_flight_meets_the_contract():
+    """The real PX4 mission flight (10 Hz, steps up to 4.0 medians) passes every check."""
+    rec = read_record(QUAD)
+    check_record(rec, config_from_dict({}))
+    assert max(g.ratio for g in find_gaps(rec.time, 2.0)) < 4.5
+
+
+# --- units left out, no [noise] -----------------------------------------------------------
+
+
+def test_attitudes_in_degrees_are_refused_with_the_unit(tmp_path):
+    df = _frame()
+    df["phi"] = np.degrees(df["phi"])  # 17 deg bank written as 17
+    _refused([_csv(tmp_path, df), "--out", str(tmp_path / "o")], "column 'phi'", "degrees", "'phi [deg]'")
+
+
+def test_heading_in_degrees_is_refused(tmp_path):
+    df = _frame()
+    df["psi"] = 350.0
+    _refused([_csv(tmp_path, df), "--out", str(tmp_path / "o")], "'psi [deg]'", "heading")
+
+
+def test_radar_angles_in_degrees_are_refused(tmp_path):
+    df = _frame()
+    df["R1_range"] = 5000.0
+    df["R1_bearing"] = 45.0
+    df["R1_elevation"] = 3.0
+    cfg = tmp_path / "cfg.toml"
+    cfg.write_text("[radars.R1]\nposition = [0.0, 0.0, 0.0]\n")
+    _refused([_csv(tmp_path, df), "--config", str(cfg), "--out", str(tmp_path / "o")], "R1_bearing [deg]")
+
+
+def test_small_attitudes_in_degrees_are_caught_by_the_rates(tmp_path):
+    """A hover within +-3 deg stays inside pi rad; the gyros tell the unit instead."""
+    t = np.arange(0, 60, 0.02)
+    df = pd.DataFrame({"time": t, "p": 0.05 * np.cos(t), "q": 0.0, "r": 0.0, "ax": 0.0, "ay": 0.0, "az": -G,
+                       "phi": np.degrees(0.05 * np.sin(t)), "theta": 0.0})
+    _refused([_csv(tmp_path, df), "--out", str(tmp_path / "o")], "faster than the rate gyros", "degrees")
+
+
+def test_gyros_in_deg_per_s_are_refused(tmp_path):
+    df = _frame()
+    df["p"] = np.degrees(df["p"])
+    _refused([_csv(tmp_path, df), "--out", str(tmp_path / "o")], "slower", "deg/s", "'p [deg/s]'")
+
+
+def test_accelerations_in_g_are_refused(tmp_path):
+    df = _frame()
+    df["az"] = -1.0
+    _refused([_csv(tmp_path, df), "--out", str(tmp_path / "o")], "look like g", "'ax [g]'")
+
+
+def test_vertical_accelerometer_of_the_wrong_sign_is_refused(tmp_path):
+    df = _frame()
+    df["az"] = +G
+    _refused([_csv(tmp_path, df), "--out", str(tmp_path / "o")], "median of az is +9.81", "sign = -1")
+    cfg = tmp_path / "cfg.toml"
+    cfg.write_text("[plausibility]\nenabled = false\n")
+    check_record(read_record(df), config_from_dict({"plausibility": {"enabled": False}}))
+
+
+@pytest.mark.parametrize("unit, factor", [("ms", 1e3), ("us", 1e6)])
+def test_time_in_ms_or_us_without_a_unit_is_refused(tmp_path, unit, factor):
+    df = _frame()
+    df["time"] = df["time"] * factor
+    _refused([_csv(tmp_path, df), "--out", str(tmp_path / "o")], "column 'time'", f"'time [{unit}]'")
+
+
+def test_a_stated_unit_is_trusted(tmp_path):
+    df = _frame().rename(columns={"time": "time [ms]", "phi": "phi [deg]"})
+    df["time [ms]"] *= 1e3
+    df["phi [deg]"] = np.degrees(df["phi [deg]"])
+    check_record(read_record(_csv(tmp_path, df)), config_from_dict({}))
+
+
+# --- corrupt cells, absurd configuration ------------------------------------------------
+
+
+def test_a_1e308_cell_is_refused_naming_it(tmp_path):
+    df = _frame()
+    df.loc[100, "q"] = 1e308
+    _refused([_csv(tmp_path, df), "--out", str(tmp_path / "o")], "column 'q'", "row 101", "1e+308",
+             "angular rate")
+
+
+def test_a_radar_range_of_1e300_is_refused(tmp_path):
+    df = _frame()
+    df["R1_range"] = np.where(np.arange(len(df)) == 7, 1e300, 5000.0)
+    cfg = tmp_path / "cfg.toml"
+    cfg.write_text("[radars.R1]\nposition = [0.0, 0.0, 0.0]\n")
+    _refused([_csv(tmp_path, df), "--config", str(cfg), "--out", str(tmp_path / "o")], "R1_range", "row 8")
+
+
+def test_an_inf_output_cell_is_counted_as_dropped(tmp_path):
+    df = _frame()
+    df.loc[10, "phi"] = np.inf
+    rec = read_record(_csv(tmp_path, df))
+    assert rec.counts["phi"] == {"used": len(df) - 1, "dropped": 1, "reason": "1 not finite (inf) in the source"}
+    df.loc[10, "p"] = -np.inf
+    with pytest.raises(InputError, match=r"input 'p' is -inf \(not finite\) at row 11"):
+        read_record(df)
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("[noise]\np = 1e-200\n", "[noise] key 'p': 1e-200 rad/s is outside 1e-08 to 10 rad/s"),
+    ("[noise]\np = 1e200\n", "[noise] key 'p': 1e+200 rad/s is outside"),
+    ("[radars.R1]\nposition = [1e300, 0.0, 0.0]\n", "[radars.R1] key 'position': each component must be within"),
+    ("[airdata]\nlever_arm = [1000.0, 0.0, 0.0]\n", "[airdata] key 'lever_arm'"),
+    ("[segment]\nmax_gap = 1.0\n", "[segment] key 'max_gap'"),
+])
+def test_absurd_configuration_is_refused(tmp_path, text, needle):
+    cfg = tmp_path / "cfg.toml"
+    cfg.write_text(text)
+    _refused([_csv(tmp_path, _frame()), "--config", str(cfg), "--out", str(tmp_path / "o")], needle)
