@@ -91,11 +91,13 @@ def _print_parameters(result, truth: dict | None = None):
         table.add_column("true", justify="right")
         table.add_column("(est - true) / s.e.", justify="right")
     for row in result.parameters.itertuples():
-        cells = [row.name, f"{row.display_value:.5g}", f"{row.display_stderr:.2g}", row.display_unit]
+        ok = bool(getattr(row, "identifiable", True))
+        cells = [row.name, f"{row.display_value:.5g}", f"{row.display_stderr:.2g}" if ok else "not identifiable",
+                 row.display_unit]
         if truth is not None:
             t_si = truth.get(row.name, 1.0 if row.kind == "scale" else 0.0)
             factor = row.display_value / row.value if row.value else 1.0
-            cells += [f"{t_si * factor:.5g}", f"{(row.value - t_si) / row.stderr:+.2f}"]
+            cells += [f"{t_si * factor:.5g}", f"{(row.value - t_si) / row.stderr:+.2f}" if ok else "-"]
         table.add_row(*cells)
     console.print(table)
 

@@ -27,7 +27,7 @@ from smoothid.methods import METHODS
 from .noise import NoiseLevel, estimate_noise_sigma
 from .problem import CheckProblem, build_problem
 from .result import CheckResult
-from .run import identify_check
+from .run import NUMERICAL_ERRORS, checked_result, identify_check, numerical_failure
 from .tables import initial_check_table, parameter_table, residual_table, smoothed_table
 from .verdict import channel_verdicts, verdict_table
 
@@ -104,7 +104,11 @@ def check(
     check_record(record, config)  # the input contract: gaps, units (docs/reliability.md)
     problem = build_problem(record, config)
     opts = options.identify
-    problem, res, relaxations = identify_check(problem, method, opts, options.relax_noise, progress)
+    try:
+        problem, res, relaxations = identify_check(problem, method, opts, options.relax_noise, progress)
+    except NUMERICAL_ERRORS as exc:  # exit 3 with the report, never a traceback
+        res, relaxations = numerical_failure(problem, f"{type(exc).__name__}: {exc}"), 0
+    res = checked_result(res)
     residual_stats = residual_table(problem, res)
     consistency = verdict_table(channel_verdicts(problem.record.channels, problem.outputs, res.residuals))
     return CheckResult(

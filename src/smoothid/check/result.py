@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import pandas as pd
@@ -13,6 +14,12 @@ from .problem import CheckProblem
 from .verdict import verdict_json
 
 __all__ = ["CheckResult"]
+
+
+def _finite(x) -> float | None:
+    """A float for JSON; None for NaN or inf (JSON has neither)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,17 +73,19 @@ class CheckResult:
         e = self.engine
         params = {}
         for row in self.parameters.itertuples():
+            ok = bool(getattr(row, "identifiable", True))
             params[row.name] = {
                 "value": float(row.value),
-                "stderr": float(row.stderr),
+                "stderr": _finite(row.stderr) if ok else None,
+                "identifiable": ok,
                 "unit": row.unit,
-                "display": {"value": float(row.display_value), "stderr": float(row.display_stderr),
-                            "unit": row.display_unit},
+                "display": {"value": float(row.display_value),
+                            "stderr": _finite(row.display_stderr) if ok else None, "unit": row.display_unit},
             }
         return {
             "converged": bool(e.converged),
             "status": e.status.name.lower(),
-            "cost": float(e.cost),
+            "cost": _finite(e.cost),
             "iterations": int(e.iterations),
             "parameters": params,
             "method": self.method,
@@ -86,12 +95,12 @@ class CheckResult:
             "state_dimension": int(e.state_dimension),
             "smoothings": int(e.smoothings),
             "smoother_iterations": int(e.smoother_iterations),
-            "gradient_norm": float(e.gradient_norm),
-            "cost_history": [float(c) for c in e.cost_history],
+            "gradient_norm": _finite(e.gradient_norm),
+            "cost_history": [_finite(c) for c in e.cost_history],
             "noise_relaxations": self.relaxations,
             "correlation": {
                 "names": list(self.correlation.index),
-                "matrix": self.correlation.to_numpy().tolist(),
+                "matrix": [[_finite(x) for x in row] for row in self.correlation.to_numpy()],
             },
             "noise": {k: {"sigma": v.sigma, "source": v.source} for k, v in self.problem.levels.items()},
             "samples": {k: dict(v) for k, v in self.record.counts.items()},

@@ -38,15 +38,18 @@ def display(channel: str, kind: str) -> tuple[str, str, float]:
 
 
 def parameter_table(res: IdentificationResult) -> pd.DataFrame:
+    """One row per estimated error; ``identifiable`` False (and ``stderr`` NaN) where the data
+    do not determine it."""
     rows = []
-    for name, value, err in zip(res.names, res.estimates, res.stderr):
+    for name, value, err, ok in zip(res.names, res.estimates, res.stderr, res.identifiable):
         channel, kind = name.rsplit(".", 1)
         si, du, f = display(channel, kind)
-        rows.append(dict(name=name, channel=channel, kind=kind, value=float(value), stderr=float(err), unit=si,
-                         display_value=float(value) * f, display_stderr=float(err) * f, display_unit=du,
-                         initial=float(res.initial_theta_full[res.full_names.index(name)])))
+        err = float(err) if ok else float("nan")
+        rows.append(dict(name=name, channel=channel, kind=kind, value=float(value), stderr=err, unit=si,
+                         display_value=float(value) * f, display_stderr=err * f, display_unit=du,
+                         initial=float(res.initial_theta_full[res.full_names.index(name)]), identifiable=bool(ok)))
     return pd.DataFrame(rows, columns=["name", "channel", "kind", "value", "stderr", "unit", "display_value",
-                                       "display_stderr", "display_unit", "initial"])
+                                       "display_stderr", "display_unit", "initial", "identifiable"])
 
 
 def _scale_bias(res: IdentificationResult, channel: str) -> tuple[float, float]:

@@ -31,7 +31,7 @@ from .discretize import Discretization
 from .gradient import parameter_prior_cost
 from .cache import KERNELS
 from .identify import IdentifyOptions, free_indices
-from .linalg import symmetrize
+from .linalg import jacobi_solve, symmetrize
 from .linear import gram, multi_rhs_smooth
 from .model import Model
 from .problem import Data, Weights
@@ -92,7 +92,7 @@ def _iteration(model: Model, disc: Discretization, free: tuple, max_halvings: in
     M = Gm[1:, 1:] + Th
     M = symmetrize(M)
     g = Gm[1:, 0] + (weights.Theta_inv @ (theta_full - weights.theta0))[idx]
-    d_theta = -jnp.linalg.solve(M, g)
+    d_theta = -jacobi_solve(M, g)  # an unidentifiable parameter (zero row of M) stays where it is
     # Predicted decrease: the state part (A8 with theta fixed) plus the parameter part.
     Q_pinv_sqrt = jnp.linalg.pinv(Q_sqrt, hermitian=True)
     v_now = w @ Q_pinv_sqrt

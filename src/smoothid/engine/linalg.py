@@ -15,7 +15,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["EIGENVALUE_FLOOR", "symmetrize", "floored_eigh", "psd_inverse", "psd_solve", "jacobi_inverse"]
+__all__ = ["EIGENVALUE_FLOOR", "symmetrize", "floored_eigh", "psd_inverse", "psd_solve", "jacobi_inverse",
+           "jacobi_solve"]
 
 #: Relative eigenvalue floor of :func:`psd_inverse` and :func:`psd_solve`: the condition number
 #: of the matrix actually inverted is at most 1e12, which double precision still resolves.
@@ -68,3 +69,14 @@ def jacobi_inverse(M):
     Mn = symmetrize(M / jnp.outer(d, d))
     inv_n = symmetrize(jnp.linalg.solve(Mn, jnp.eye(M.shape[0], dtype=M.dtype)))
     return inv_n / jnp.outer(d, d)
+
+
+def jacobi_solve(M, b):
+    """``M^+ b`` for a symmetric positive semi-definite ``M`` (JAX, traceable), scaled to unit
+    diagonal first; directions with eigenvalues below ``EIGENVALUE_FLOOR`` of the largest are
+    left out (a pseudo-inverse), so that a Gauss-Newton step never moves a parameter the data
+    do not determine (a zero row of ``M``: a solve would give NaN and stop every other one)."""
+    dg = jnp.diag(M)
+    d = jnp.sqrt(jnp.where(dg > 0, dg, 1.0))
+    Mn = symmetrize(M / jnp.outer(d, d))
+    return (jnp.linalg.pinv(Mn, rtol=EIGENVALUE_FLOOR, hermitian=True) @ (b / d)) / d

@@ -69,6 +69,8 @@ class IdentificationResult:
         warnings: identifiability and convergence warnings.
         stats: counters, see :data:`STAT_KEYS`.
         method: ``"smoothing-joint"``, ``"smoothing"``, ``"augmented"``, ...
+        identifiable: (k,) False where the data do not determine the parameter (its stderr is
+            NaN; :class:`~smoothid.engine.uncertainty.ParameterStatistics`).
     """
 
     model: Model
@@ -95,6 +97,11 @@ class IdentificationResult:
     warnings: tuple[str, ...] = ()
     stats: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
     method: str = "smoothing"
+    identifiable: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.identifiable is None:
+            object.__setattr__(self, "identifiable", np.ones(len(self.names), dtype=bool))
 
     @classmethod
     def build(
@@ -163,6 +170,7 @@ class IdentificationResult:
             stats=MappingProxyType({k: (int(stats[k]) if not k.endswith("_time") else float(stats[k]))
                                     for k in STAT_KEYS}),
             method=method,
+            identifiable=np.asarray(statistics.identifiable, dtype=bool),
         )
 
     def after(self, earlier: "IdentificationResult") -> "IdentificationResult":
@@ -224,7 +232,7 @@ class IdentificationResult:
             f"({self.smoother_iterations} smoother iterations); compile {self.compile_time:.2f} s, "
             f"run {self.run_time:.2f} s",
         ]
-        for name, v, s in zip(self.names, self.estimates, self.stderr):
-            lines.append(f"  {name:>20s} = {v: .6e} +- {s:.2e}")
+        for name, v, s, ok in zip(self.names, self.estimates, self.stderr, self.identifiable):
+            lines.append(f"  {name:>20s} = {v: .6e} +- {s:.2e}" if ok else f"  {name:>20s} = {v: .6e} (not identifiable)")
         lines += [f"warning: {w}" for w in self.warnings]
         return "\n".join(lines)

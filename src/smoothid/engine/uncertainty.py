@@ -46,13 +46,29 @@ def finite_difference_hessian(gradient: Callable, x, steps, central: bool = True
 
 @dataclass
 class ParameterStatistics:
-    """Covariance, standard errors and correlations in the parameters' own units."""
+    """Covariance, standard errors and correlations in the parameters' own units.
+
+    ``identifiable`` (k,) is False for a parameter the data do not determine: no curvature of
+    the cost in it, or a large share (|component| > ``WEAK_SHARE``) of a direction in which the
+    Hessian is singular or near singular (condition above the limit). Such a parameter has
+    ``stderr`` NaN and NaN correlations, never a number that looks like a result (a variance
+    of 0 from a pseudo-inverse, or one that merely reflects rounding). None means all are.
+    """
 
     covariance: np.ndarray
     stderr: np.ndarray
     correlation: np.ndarray
     condition_number: float
     warnings: list[str] = field(default_factory=list)
+    identifiable: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.identifiable is None:
+            self.identifiable = np.ones(np.asarray(self.stderr).shape[0], dtype=bool)
+
+
+#: A parameter with a larger component in a singular direction of the Hessian is not identifiable.
+WEAK_SHARE = 0.2
 
 
 def parameter_statistics(
@@ -74,6 +90,13 @@ def parameter_statistics(
     warnings: list[str] = []
     if k == 0:
         return ParameterStatistics(np.zeros((0, 0)), np.zeros(0), np.zeros((0, 0)), 1.0, [])
+    if not (np.all(np.isfinite(Hs)) and np.all(np.isfinite(typical))):
+        nan = np.full((k, k), np.nan)
+        return ParameterStatistics(
+            nan, np.full(k, np.nan), nan.copy(), float("nan"),
+            ["the information matrix is not finite (the computation broke down): no standard errors"],
+            identifiable=np.zeros(k, dtype=bool),
+        )
     diag = np.diag(Hs).copy()
     bad = diag <= 0
     if np.any(bad):
@@ -85,13 +108,18 @@ def parameter_statistics(
     Hn = Hs / np.outer(d, d)
     vals, vecs = np.linalg.eigh(Hn)
     cond = float(vals[-1] / vals[0]) if vals[0] > 0 else np.inf
+    identifiable = ~bad
     if not cond < condition_limit:
         weak = vecs[:, 0]
-        involved = [f"{names[i]} ({weak[i]:+.2f})" for i in np.argsort(-np.abs(weak)) if abs(weak[i]) > 0.2]
+        involved = [f"{names[i]} ({weak[i]:+.2f})" for i in np.argsort(-np.abs(weak)) if abs(weak[i]) > WEAK_SHARE]
         warnings.append(
             f"the cost Hessian is near singular (condition {cond:.2e}): the combination of "
             + ", ".join(involved) + " is not identifiable; standard errors are unreliable"
         )
+        # every direction as weak as the limit, not only the weakest
+        top = max(float(vals[-1]), 0.0)
+        for j in np.flatnonzero(~(vals * condition_limit > top)):
+            identifiable &= ~(np.abs(vecs[:, j]) > WEAK_SHARE)
     if vals[0] > 0:
         cov_n = (vecs / vals) @ vecs.T
     else:
@@ -99,16 +127,18 @@ def parameter_statistics(
     cov_s = cov_n / np.outer(d, d)
     cov = cov_s * np.outer(typical, typical)
     var = np.clip(np.diag(cov), 0.0, None)
-    stderr = np.sqrt(var)
+    stderr = np.where(identifiable, np.sqrt(var), np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(stderr, stderr)
     corr = np.where(np.isfinite(corr), corr, 0.0)
     np.fill_diagonal(corr, 1.0)
+    corr[~identifiable, :] = np.nan
+    corr[:, ~identifiable] = np.nan
     for i in range(k):
         for j in range(i + 1, k):
-            if abs(corr[i, j]) > correlation_limit:
+            if identifiable[i] and identifiable[j] and abs(corr[i, j]) > correlation_limit:
                 warnings.append(
                     f"{names[i]} and {names[j]} are correlated ({corr[i, j]:+.3f}): "
                     "the data barely separate them"
                 )
-    return ParameterStatistics(cov, stderr, corr, cond, warnings)
+    return ParameterStatistics(cov, stderr, corr, cond, warnings, identifiable=identifiable)

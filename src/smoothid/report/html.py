@@ -219,8 +219,9 @@ def _parameters(result) -> str:
         nominal = _NOMINAL.get(r.kind, 0.0)
         ratio = (r.value - nominal) / r.stderr if r.stderr and math.isfinite(r.stderr) and r.stderr > 0 else math.nan
         unit = "-" if r.kind == "scale" else r.display_unit
-        rows.append([channel_description(r.channel), _KINDS.get(r.kind, r.kind), r.name,
-                     f"{value} \u00b1 {err}", unit, _fixed(ratio, 1)])
+        shown = f"{value} \u00b1 {err}" if getattr(r, "identifiable", True) else f"{value} (not identifiable)"
+        rows.append([channel_description(r.channel), _KINDS.get(r.kind, r.kind), r.name, shown, unit,
+                     _fixed(ratio, 1)])
     table = _table(["Channel description", "Kind", "Parameter", "Value \u00b1 std. error", "Unit",
                     "(value \u2212 nominal) / std. error"], rows, left=3)
     return (table + '<p class="note">Eq. (12): measured = s \u00b7 true + b + noise. Biases in display '

@@ -1,0 +1,102 @@
+"""Hostile input (issue 10) where a check runs: one output set, unidentifiable parameters,
+numerical failures and input faults. Short records and module-scoped results."""
+
+import errno
+import json
+import math
+import os
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from smoothid.aircraft.simulate import vsra_case
+from smoothid.check import check
+from smoothid.cli import app
+from smoothid.io import config_from_dict
+
+runner = CliRunner()
+G = 9.80665
+
+
+def _static(n=400, dt=0.05):
+    """20 s at rest, level, heading 1 rad, attitudes only: nothing measures a velocity or a
+    position, so the accelerometer biases change no output and are not identifiable."""
+    t = np.arange(n) * dt
+    rng = np.random.default_rng(0)
+    e = rng.standard_normal((n, 3)) * 1e-3
+    return pd.DataFrame({"time": t, "p": 1e-3 * rng.standard_normal(n), "q": 1e-3 * rng.standard_normal(n),
+                         "r": 1e-3 * rng.standard_normal(n), "ax": 0.0, "ay": 0.0, "az": -G,
+                         "phi": e[:, 0], "theta": e[:, 1], "psi": 1.0 + e[:, 2]})
+
+
+@pytest.fixture(scope="module")
+def static_result():
+    return check(_static(), estimate="p.bias,q.bias,r.bias,ax.bias,az.bias")
+
+
+# --- identifiability ------------------------------------------------------------------------
+
+
+def test_parameters_not_identifiable_have_no_standard_error(static_result, tmp_path):
+    res = static_result
+    p = res.parameters.set_index("name")
+    assert res.converged, res.engine.message  # the others are still identified
+    for name in ("ax.bias", "az.bias"):
+        assert not p.loc[name, "identifiable"], name
+        assert math.isnan(p.loc[name, "stderr"]) and math.isnan(p.loc[name, "display_stderr"]), name
+    for name in ("p.bias", "q.bias", "r.bias"):  # the attitudes fix the gyro biases
+        assert p.loc[name, "identifiable"] and 0 < p.loc[name, "stderr"] < 1e-3, name
+    js = res.to_json()["parameters"]
+    assert js["az.bias"]["stderr"] is None and js["az.bias"]["identifiable"] is False
+    assert js["az.bias"]["display"]["stderr"] is None
+    assert js["p.bias"]["identifiable"] is True and js["p.bias"]["stderr"] > 0
+    assert any("not identifiable" in w for w in res.warnings)
+
+
+def test_not_identifiable_is_said_in_the_tables(static_result, tmp_path):
+    from smoothid.report.html import _parameters
+
+    html = _parameters(static_result)
+    row = next(line for line in html.splitlines() if "az.bias" in line)
+    assert "not identifiable" in row and "\u00b1" not in row, row
+    assert "\u00b1" in next(line for line in html.splitlines() if "p.bias" in line)
+    text = static_result.engine.summary()
+    assert "(not identifiable)" in next(x for x in text.splitlines() if "az.bias" in x)
+
+
+def test_the_singular_direction_is_not_hidden_by_the_pseudo_inverse():
+    from smoothid.engine.uncertainty import parameter_statistics
+
+    H = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 4.0]])  # b1 and b2 enter only as b1 + b2
+    st = parameter_statistics(H, np.ones(3), ["b1", "b2", "c"])
+    assert list(st.identifiable) == [False, False, True]
+    assert np.isnan(st.stderr[:2]).all() and st.stderr[2] == pytest.approx(0.5)
+    zero = parameter_statistics(np.diag([0.0, 4.0]), np.ones(2), ["a", "c"])  # no curvature in a
+    assert list(zero.identifiable) == [False, True] and np.isnan(zero.stderr[0])
+
+
+# --- numerical failure ----------------------------------------------------------------------
+
+
+def test_a_numerical_breakdown_is_exit_3_with_the_report(tmp_path, monkeypatch):
+    import smoothid.check.run as run
+
+    def broken(*a, **k):
+        raise np.linalg.LinAlgError("Eigenvalues did not converge")
+
+    monkeypatch.setattr(run, "run_method", broken)
+    path = tmp_path / "flight.csv"
+    _static(n=200).to_csv(path, index=False)
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["check", str(path), "--out", str(out), "--quiet"])
+    assert res.exit_code == 3, (res.stdout, res.stderr)
+    assert "Traceback" not in res.stderr and "LinAlgError: Eigenvalues did not converge" in res.stderr
+    params = json.loads((out / "parameters.json").read_text())
+    assert params["status"] == "numerical_failure" and params["converged"] is False
+    assert all(v["stderr"] is None for v in params["parameters"].values())
+    html = (out / "report.html").read_text()
+    assert "NOT converged" in html and "Eigenvalues did not converge" in html
