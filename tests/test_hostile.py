@@ -213,3 +213,97 @@ def test_absurd_configuration_is_refused(tmp_path, text, needle):
     cfg = tmp_path / "cfg.toml"
     cfg.write_text(text)
     _refused([_csv(tmp_path, _frame()), "--config", str(cfg), "--out", str(tmp_path / "o")], needle)
+
+
+# --- the output folder, checked first -----------------------------------------------------
+
+
+def _bad_input(tmp_path):
+    """An input that fails only after reading: if --out is checked first, its message wins."""
+    df = _frame()
+    df["phi"] = np.degrees(df["phi"])
+    return _csv(tmp_path, df)
+
+
+def test_out_that_is_a_file(tmp_path):
+    (tmp_path / "out").write_text("x")
+    _refused([_bad_input(tmp_path), "--out", str(tmp_path / "out")], "is a file, not a folder")
+
+
+def test_out_under_a_file(tmp_path):
+    (tmp_path / "f").write_text("x")
+    _refused([_bad_input(tmp_path), "--out", str(tmp_path / "f" / "out")], "is a file, so no folder")
+
+
+def test_out_empty_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # "" must not mean the current folder
+    _refused([_bad_input(tmp_path), "--out", ""], "--out: empty folder name")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["flight.csv"]
+
+
+def test_out_containing_the_input(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    df = _frame()
+    df["phi"] = np.degrees(df["phi"])
+    path = _csv(out, df, name="smoothed.csv")  # an input named like an output, inside --out
+    before = Path(path).read_bytes()
+    _refused([path, "--out", str(out)], "contains the input")
+    assert Path(path).read_bytes() == before
+
+
+def test_out_holding_other_files_is_not_replaced(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    _refused([_bad_input(tmp_path), "--out", str(out)], "holds entries smoothid did not write (notes.txt)")
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root writes into read-only folders")
+def test_out_read_only(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        _refused([_bad_input(tmp_path), "--out", str(ro / "out")], "cannot write")
+    finally:
+        ro.chmod(0o755)
+
+
+def test_out_without_the_space_for_the_outputs(tmp_path, monkeypatch):
+    import shutil
+
+    from collections import namedtuple
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 10**5, 10**5))
+    _refused([_bad_input(tmp_path), "--out", str(tmp_path / "o")], "MB free", "need about")
+
+
+def test_a_failed_run_marks_the_earlier_outputs_stale(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "parameters.json").write_text('{"converged": true}\n')  # an earlier run's set
+    (out / "report.html").write_text("<!DOCTYPE html>")
+    (out / "status.json").write_text(json.dumps({"status": "ok", "time": "2026-01-01T00:00:00Z"}))
+    _refused([_bad_input(tmp_path), "--out", str(out)], "degrees")
+    status = json.loads((out / "status.json").read_text())
+    assert status["status"] == "failed" and status["exit_code"] == 2 and "degrees" in status["message"]
+    assert status["stale"] == ["parameters.json", "report.html"]
+    assert status["earlier_run"]["time"] == "2026-01-01T00:00:00Z"
+    assert (out / "parameters.json").read_text() == '{"converged": true}\n'  # left, but marked
+
+
+def test_interruption_before_the_outputs_is_recorded(tmp_path, monkeypatch):
+    import smoothid.check as chk
+    from smoothid.cli import _Terminated
+
+    def terminated(*a, **k):
+        raise _Terminated()
+
+    monkeypatch.setattr(chk, "check", terminated)
+    res = runner.invoke(app, ["check", _csv(tmp_path, _frame()), "--out", str(tmp_path / "o"), "--quiet"])
+    assert res.exit_code == 143, res.stderr
+    status = json.loads((tmp_path / "o" / "status.json").read_text())
+    assert status["status"] == "interrupted" and status["exit_code"] == 143

@@ -79,6 +79,58 @@ def test_the_singular_direction_is_not_hidden_by_the_pseudo_inverse():
     assert list(zero.identifiable) == [False, True] and np.isnan(zero.stderr[0])
 
 
+# --- one output set -------------------------------------------------------------------------
+
+
+def _snapshot(out: Path) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(out.iterdir())}
+
+
+@pytest.fixture
+def written(static_result, tmp_path):
+    from smoothid.report.outputs import write_outputs
+
+    out = tmp_path / "out"
+    write_outputs(static_result, out, report=True)
+    return out
+
+
+def test_outputs_are_one_set_with_a_status(written):
+    assert sorted(p.name for p in written.iterdir()) == ["parameters.json", "report.html", "smoothed.csv",
+                                                          "status.json"]
+    status = json.loads((written / "status.json").read_text())
+    assert status["status"] == "ok" and status["exit_code"] == 0
+    json.loads((written / "parameters.json").read_text(), parse_constant=pytest.fail)  # strict JSON: no NaN
+
+
+@pytest.mark.parametrize("fault", [OSError(errno.ENOSPC, "No space left on device"), KeyboardInterrupt()],
+                         ids=["disk-full", "interrupted"])
+def test_a_fault_between_two_files_leaves_the_old_set(static_result, written, monkeypatch, fault):
+    """The second file to reach the disk fails: the folder must hold the old set, whole."""
+    from smoothid.report.outputs import write_outputs
+
+    before = _snapshot(written)
+    calls = []
+    real = os.fsync
+
+    def failing_fsync(fd):
+        calls.append(fd)
+        if len(calls) == 2:
+            raise fault
+        return real(fd)
+
+    monkeypatch.setattr(os, "fsync", failing_fsync)
+    newer = replace(static_result, method="a later run")  # its parameters.json differs
+    with pytest.raises(type(fault)):
+        write_outputs(newer, written, report=True)
+    monkeypatch.undo()
+    assert _snapshot(written) == before
+    assert not [p for p in written.parent.iterdir() if p.name.startswith(".out.")]  # no half-written folder left
+    write_outputs(newer, written, report=False)  # and the next run replaces the whole set
+    assert json.loads((written / "parameters.json").read_text())["method"] == "a later run"
+    assert not (written / "report.html").exists()
+
+
 # --- numerical failure ----------------------------------------------------------------------
 
 
@@ -98,5 +150,6 @@ def test_a_numerical_breakdown_is_exit_3_with_the_report(tmp_path, monkeypatch):
     params = json.loads((out / "parameters.json").read_text())
     assert params["status"] == "numerical_failure" and params["converged"] is False
     assert all(v["stderr"] is None for v in params["parameters"].values())
+    assert json.loads((out / "status.json").read_text())["status"] == "numerical_failure"
     html = (out / "report.html").read_text()
     assert "NOT converged" in html and "Eigenvalues did not converge" in html

@@ -53,8 +53,9 @@ def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=F
     from dataclasses import replace
 
     from smoothid.check import CheckOptions, check
-    from smoothid.report.outputs import write_outputs
+    from smoothid.report.outputs import check_output_dir, write_outputs
 
+    out = check_output_dir(out, inputs=[flight, config])  # before any computation
     options = CheckOptions()
     ident = options.identify
     if max_iterations is not None:
@@ -122,7 +123,7 @@ def check_command(
     flight: str = typer.Argument(..., help="Flight record: CSV, Parquet, MAT, ULog (.ulg), DataFlash (.bin, .px4log)."),
     config: Optional[str] = typer.Option(None, "--config", "-c", help="TOML configuration."),
     estimate: Optional[str] = typer.Option(None, "--estimate", "-e", help="Parameters to estimate, e.g. p.bias,phi.scale."),
-    out: Path = typer.Option(Path("smoothid-out"), "--out", "-o", help="Output folder."),
+    out: str = typer.Option("smoothid-out", "--out", "-o", help="Output folder (smoothid's own: replaced as a whole)."),
     fmt: Optional[str] = typer.Option(None, "--format", help="csv, parquet, mat, ulog or dataflash."),
     t_from: Optional[float] = typer.Option(None, "--from", help="Start of the segment, s."),
     t_to: Optional[float] = typer.Option(None, "--to", help="End of the segment, s."),
@@ -138,11 +139,24 @@ def check_command(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),
 ):
     """Identify sensor errors, reconstruct the flight path, write parameters.json, smoothed.csv, report.html."""
+    from smoothid.report.outputs import OutputDirError, write_status
+
     try:
         result, paths, elapsed = _run_check(flight, config, estimate, out, fmt, t_from, t_to, method.value, quiet,
                                             max_iterations, allow_truncated, strategy.value if strategy else None)
-    except InputError as exc:
+    except OutputDirError as exc:  # nothing may be written there
         _fail(str(exc))
+    except InputError as exc:
+        write_status(out, "failed", str(exc), 2, flight)
+        _fail(str(exc))
+    except OSError as exc:  # the disk refused the outputs; the folder keeps its earlier set
+        write_status(out, "failed", f"writing the outputs failed: {exc}", 2, flight)
+        _fail(f"--out {out}: cannot write the outputs ({exc.strerror or exc}); the folder keeps what it held")
+    except KeyboardInterrupt as exc:
+        code = getattr(exc, "exit_code", 130)
+        write_status(out, "interrupted", f"interrupted (exit {code}) before the outputs were written", code, flight)
+        err_console.print("smoothid: interrupted; no outputs written", markup=False)
+        raise typer.Exit(code)
     if not quiet:
         _print_parameters(result)
         _print_verdict(result)
@@ -173,6 +187,7 @@ def simulate_command(
 def demo_command(
     out: Path = typer.Option(Path("smoothid-out"), "--out", "-o", help="Output folder."),
     seed: int = typer.Option(0, "--seed", help="Noise seed of the simulated flight."),
+    case: Optional[Path] = typer.Option(None, "--case", help="Folder of the simulated flight (default: OUT-case)."),
 ):
     """Simulate the paper's VSRA flight, check it, write the report, compare with the truth."""
     import json
@@ -180,7 +195,7 @@ def demo_command(
     from smoothid.aircraft.simulate import vsra_case
 
     sim = vsra_case(seed=seed)
-    case_dir = Path(out) / "case"
+    case_dir = case if case is not None else Path(f"{out}-case")  # beside: --out holds only the outputs
     files = sim.write(case_dir)
     console.print(f"simulated the VSRA manoeuvre of Sec. IV into {case_dir}", markup=False)
     try:
@@ -215,8 +230,23 @@ def _enable_compilation_cache():
         pass
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C so that the outputs stay one set (exit 143)."""
+
+    exit_code = 143
+
+
+def _on_sigterm(signum, frame):  # pragma: no cover - measured by hand, docs/reliability.md
+    raise _Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console-script entry point."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
     _enable_compilation_cache()
     try:
         app(args=argv, standalone_mode=True)
