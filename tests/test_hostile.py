@@ -307,3 +307,29 @@ def test_interruption_before_the_outputs_is_recorded(tmp_path, monkeypatch):
     assert res.exit_code == 143, res.stderr
     status = json.loads((tmp_path / "o" / "status.json").read_text())
     assert status["status"] == "interrupted" and status["exit_code"] == 143
+
+
+# --- memory ---------------------------------------------------------------------------------
+
+
+def test_memory_guard_refuses_the_million_rows_of_the_issue():
+    """1 million samples peaked at 19 GB on a 24 GB machine: refused before the run."""
+    from smoothid.check.memory import guard_memory, peak_bytes
+
+    assert 17e9 < peak_bytes(1_000_000) < 23e9  # the measured figure, not a guess
+    with pytest.raises(InputError, match=r"1000000 samples needs about .* GB.*--from/--to"):
+        guard_memory("big.csv", 1_000_000, 9, 15, 9, 5000.0, limit=24e9)
+    guard_memory("vsra.csv", 2901, 9, 15, 9, 145.0, limit=24e9)
+
+
+def test_memory_guard_runs_before_the_identification(tmp_path, monkeypatch):
+    import smoothid.check.memory as mem
+
+    df = _frame()  # 1200 samples, 3 outputs, 6 biases: memory for about half of them
+    half = mem.BASE_BYTES + 0.5 * (mem.peak_bytes(len(df), 9, 3, 6) - mem.BASE_BYTES)
+    monkeypatch.setattr(mem, "available_memory", lambda: half / mem.MEMORY_MARGIN)
+    err = _refused([_csv(tmp_path, df), "--out", str(tmp_path / "o")], "1200 samples needs about", "of memory",
+                   "--from/--to")
+    assert "600 samples" in err or "599 samples" in err, err
+    monkeypatch.setattr(mem, "available_memory", lambda: 1e8)
+    _refused([_csv(tmp_path, df), "--out", str(tmp_path / "o")], "free memory first")

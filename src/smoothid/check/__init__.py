@@ -29,6 +29,7 @@ from .problem import CheckProblem, build_problem
 from .result import CheckResult
 from .run import NUMERICAL_ERRORS, checked_result, identify_check, numerical_failure
 from .tables import initial_check_table, parameter_table, residual_table, smoothed_table
+from .memory import guard_memory
 from .verdict import channel_verdicts, verdict_table
 
 __all__ = ["CheckOptions", "CheckProblem", "CheckResult", "NoiseLevel", "check", "build_problem",
@@ -42,10 +43,17 @@ class CheckOptions:
     Attributes:
         identify: engine options (discretisation, stopping rules, uncertainty).
         relax_noise: replace estimated output noise levels by residual RMS and re-identify once.
+        memory_limit: bytes the check may use; None: the memory available (the memory guard,
+            :mod:`smoothid.check.memory`).
     """
 
     identify: IdentifyOptions = IdentifyOptions(discretization=Discretization(substeps=1, input_hold="linear"))
     relax_noise: bool = True
+    memory_limit: float | None = None
+
+
+#: State dimension a method solves, from the model's n and the number of estimated errors k.
+_STATES = {"augmented": lambda n, k: n + k, "smack": lambda n, k: 18 + k}
 
 
 def _warnings(problem: CheckProblem, res, residual_stats: pd.DataFrame, consistency: pd.DataFrame) -> list[str]:
@@ -103,6 +111,9 @@ def check(
     record = read_record(source, config, format=format, t_from=t_from, t_to=t_to, allow_truncated=allow_truncated)
     check_record(record, config)  # the input contract: gaps, units (docs/reliability.md)
     problem = build_problem(record, config)
+    n, k = problem.model.n, len(problem.estimate)
+    guard_memory(str(record.source), problem.data.N, _STATES.get(method, lambda n, k: n)(n, k), len(problem.outputs),
+                 k, float(record.time[-1] - record.time[0]), limit=options.memory_limit)
     opts = options.identify
     try:
         problem, res, relaxations = identify_check(problem, method, opts, options.relax_noise, progress)

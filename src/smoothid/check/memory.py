@@ -1,0 +1,105 @@
+"""The memory guard: refuse a check that would not fit in memory, before it starts.
+
+A check's peak resident memory grows linearly with the number of samples (the smoother keeps
+per-sample Jacobians, information matrices and their parameter columns for the backward and
+forward sweeps). Measured with ``/usr/bin/time -v`` on ``smoothid check`` of the VSRA case
+resampled at 20, 100, 200 and 400 Hz (2,901 to 58,001 samples, 9 states, 15 outputs, 9
+parameters; docs/reliability.md): about ``BASE_BYTES`` plus ``BYTES_PER_SAMPLE`` per sample.
+The estimate is :func:`peak_bytes`, the one place to update when the engine's memory changes
+(the speed work aims at 2 KB per sample for the smoother); a larger model (more outputs or
+parameters) is scaled by the size of its per-sample matrices relative to the measured case.
+
+:func:`guard_memory` compares the estimate with the memory available (``MemAvailable`` of
+``/proc/meminfo``, a cgroup limit if lower) and raises InputError with the advice to check a
+shorter segment (``--from/--to``) or a decimated record.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from smoothid.errors import InputError
+
+__all__ = ["BASE_BYTES", "BYTES_PER_SAMPLE", "MEMORY_MARGIN", "peak_bytes", "available_memory", "guard_memory"]
+
+#: Resident memory of a check before any sample (Python, JAX, compiled kernels), bytes.
+BASE_BYTES = 770e6
+#: Peak resident memory per sample of the measured case (9 states, 15 outputs, 9 parameters),
+#: bytes: ``benchmarks/memory_per_sample.py`` (2,901 to 58,001 samples: 830 MB to 1.94 GB).
+BYTES_PER_SAMPLE = 20.2e3
+#: The measured case's sizes, to scale other problems by.
+_MEASURED = dict(n=9, m=15, k=9)
+#: Use at most this fraction of the available memory.
+MEMORY_MARGIN = 0.8
+
+
+def _per_sample_size(n: int, m: int, k: int) -> float:
+    """Floats per sample the smoother holds, up to a constant: Jacobians (n x n, n x m),
+    information (n x n) and the parameter columns (n x k, m x k)."""
+    return n * n + n * m + n * n + (n + m) * (k + 1)
+
+
+def peak_bytes(N: int, n: int = 9, m: int = 15, k: int = 9) -> float:
+    """Estimated peak resident memory of a check of ``N`` samples, ``n`` states, ``m``
+    outputs and ``k`` estimated parameters (module docstring)."""
+    scale = _per_sample_size(n, m, k) / _per_sample_size(**_MEASURED)
+    return BASE_BYTES + float(N) * BYTES_PER_SAMPLE * max(scale, 0.25)
+
+
+def _cgroup_limit() -> float | None:
+    for path, used in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                       ("/sys/fs/cgroup/memory/memory.limit_in_bytes", "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+        try:
+            text = Path(path).read_text().strip()
+            if text == "max":
+                return None
+            limit = float(text)
+            if limit > 2**60:  # "no limit" in cgroup v1
+                return None
+            return max(limit - float(Path(used).read_text().strip()), 0.0)
+        except (OSError, ValueError):
+            continue
+    return None
+
+
+def available_memory() -> float | None:
+    """Bytes this process may still use, or None when it cannot be told (not Linux)."""
+    avail = None
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                avail = float(line.split()[1]) * 1024.0
+                break
+    except OSError:
+        pass
+    if avail is None:
+        try:
+            avail = float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):
+            avail = None
+    limit = _cgroup_limit()
+    if limit is not None:
+        avail = limit if avail is None else min(avail, limit)
+    return avail
+
+
+def guard_memory(source: str, N: int, n: int, m: int, k: int, duration: float, limit: float | None = None) -> float:
+    """Raise InputError when a check of this size would not fit; returns the estimate (bytes).
+
+    ``limit`` overrides the available memory (bytes; tests, batch runners)."""
+    need = peak_bytes(N, n, m, k)
+    avail = available_memory() if limit is None else float(limit)
+    if avail is None:
+        return need
+    budget = MEMORY_MARGIN * avail
+    if need > budget:
+        fits = max(int((budget - BASE_BYTES) / (need - BASE_BYTES) * N), 0) if need > BASE_BYTES else 0
+        span = duration * fits / N if N else 0.0
+        advice = (f"check a shorter segment (--from/--to: about {span:.0f} s, {fits} samples, fit) or a decimated "
+                  "record" if fits >= 100 else "free memory first: not even a short segment fits")
+        raise InputError(
+            f"{source}: a check of {N} samples needs about {need / 1e9:.1f} GB of memory, {avail / 1e9:.1f} GB "
+            f"are available; {advice}"
+        )
+    return need
