@@ -153,3 +153,42 @@ def test_a_numerical_breakdown_is_exit_3_with_the_report(tmp_path, monkeypatch):
     assert json.loads((out / "status.json").read_text())["status"] == "numerical_failure"
     html = (out / "report.html").read_text()
     assert "NOT converged" in html and "Eigenvalues did not converge" in html
+
+
+# --- faults in the inputs --------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def faulty():
+    """20 s of the VSRA case with a 0.5 rad/s one-sample spike in q at t = 10 s and the yaw
+    gyro's bias jumping by 0.02 rad/s at t = 14 s."""
+    import tomllib
+
+    sim = vsra_case(seed=1, duration=20.0)
+    d = sim.data.copy()
+    d.loc[d.time == 10.0, "q"] += 0.5
+    d.loc[d.time >= 14.0, "r"] += 0.02
+    return check(d, config_from_dict(tomllib.loads(sim.config_toml())))
+
+
+def test_input_faults_are_named_with_their_times(faulty):
+    c = faulty.consistency.set_index("channel")
+    assert set(c.index[c.role == "input"]) == {"p", "q", "r", "ax", "ay", "az"}
+    assert not c.loc["q", "consistent"] and not c.loc["r", "consistent"]
+    q = c.loc["q", "faults"]
+    assert any(f["kind"] == "spike" and f["source"] == "input" and f["time"] == pytest.approx(10.0) for f in q), q
+    r = c.loc["r", "faults"]
+    assert any(f["kind"] in ("outlier", "step") and 12.0 <= f["time"] <= 16.0 for f in r), r
+    for ch in ("p", "ax", "ay", "az"):  # no false alarm on the healthy sensors
+        assert c.loc[ch, "consistent"], (ch, c.loc[ch, "detail"])
+    assert any(w.startswith("input q") and "t = 10 s" in w for w in faulty.warnings), faulty.warnings
+    js = faulty.to_json()["consistency"]
+    assert js["q"]["role"] == "input" and js["q"]["faults"] and js["phi"]["role"] == "output"
+    assert faulty.to_json()["consistent"] is False
+
+
+def test_input_faults_are_marked_in_the_report(faulty):
+    from smoothid.report.html import _input_faults
+
+    html = _input_faults(faulty)
+    assert html and "Pitch rate q" in html and "raw samples" in html and ">10<" in html

@@ -29,6 +29,7 @@ from .problem import CheckProblem, build_problem
 from .result import CheckResult
 from .run import NUMERICAL_ERRORS, checked_result, identify_check, numerical_failure
 from .tables import initial_check_table, parameter_table, residual_table, smoothed_table
+from .faults import input_faults, with_inputs
 from .memory import guard_memory
 from .verdict import channel_verdicts, verdict_table
 
@@ -61,6 +62,10 @@ def _warnings(problem: CheckProblem, res, residual_stats: pd.DataFrame, consiste
     if not res.converged:
         warnings.insert(0, f"the identification did not converge: {res.message}")
     for row in consistency.itertuples():
+        if getattr(row, "role", "output") == "input":
+            if not row.consistent:
+                warnings.append(f"input {row.channel} has faults in its smoothed sensor noise: {row.detail}")
+            continue
         if not row.consistent:
             cause = f"; likely cause: {row.cause}" if isinstance(row.cause, str) else ""
             warnings.append(f"{row.channel} is inconsistent with the kinematics: {row.detail}{cause}")
@@ -122,6 +127,7 @@ def check(
     res = checked_result(res)
     residual_stats = residual_table(problem, res)
     consistency = verdict_table(channel_verdicts(problem.record.channels, problem.outputs, res.residuals))
+    consistency = with_inputs(consistency, problem, res, input_faults(problem, res))
     return CheckResult(
         problem=problem,
         engine=res,

@@ -10,8 +10,8 @@ import pandas as pd
 from smoothid.engine.result import IdentificationResult
 from smoothid.io import FlightRecord
 
+from .faults import consistency_json
 from .problem import CheckProblem
-from .verdict import verdict_json
 
 __all__ = ["CheckResult"]
 
@@ -39,7 +39,9 @@ class CheckResult:
         initial_check: the record integrated with nominal parameters (Figs. 2 and 3):
             ``time``, states, and ``integrated.<ch>`` for every output channel.
         consistency: the verdict per output channel (:mod:`smoothid.check.verdict`): residual
-            RMS, noise floor, their ratio, whiteness, consistent or not and the likely cause.
+            RMS, noise floor, their ratio, whiteness, consistent or not and the likely cause;
+            and one row per input (``role`` "input", :mod:`smoothid.check.faults`): consistent
+            unless its smoothed sensor noise shows faults, listed in ``faults``.
         warnings: everything a user must know before trusting the numbers.
         method: the identification method's name.
         relaxations: noise-relaxation passes (0 or 1).
@@ -104,7 +106,7 @@ class CheckResult:
             },
             "noise": {k: {"sigma": v.sigma, "source": v.source} for k, v in self.problem.levels.items()},
             "samples": {k: dict(v) for k, v in self.record.counts.items()},
-            "consistency": verdict_json(self.consistency) if self.consistency is not None else {},
+            "consistency": consistency_json(self.consistency) if self.consistency is not None else {},
             "consistent": bool(self.consistency["consistent"].all()) if self.consistency is not None else None,
             "warnings": list(self.warnings),
             "timing": {"compile_s": float(e.compile_time), "run_s": float(e.run_time)},

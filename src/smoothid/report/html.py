@@ -208,6 +208,26 @@ def _verdict(result) -> str:
             "1.5 times the floor and its residual passes a Ljung-Box whiteness test (20 lags, false-alarm rate 0.1 %).</p>")
 
 
+def _input_faults(result) -> str | None:
+    """Faults found in the inputs' smoothed noise and raw samples (:mod:`smoothid.check.faults`):
+    a small table with their times, or None when there are none. Kept apart from the verdict
+    table so that a redesigned report can place it where it likes."""
+    v = getattr(result, "consistency", None)
+    if v is None or "faults" not in v.columns:
+        return None
+    rows = []
+    for r in v.itertuples():
+        for f in (r.faults if isinstance(r.faults, list) else []):
+            span = f"{f['time']:.6g} to {f['end']:.6g}" if f["end"] > f["time"] else f"{f['time']:.6g}"
+            rows.append([channel_description(r.channel), f["kind"], span, format_number(f["sigmas"], 3),
+                         "smoothed noise (w-hat)" if f["source"] == "w-hat" else "raw samples"])
+    if not rows:
+        return None
+    return (_table(["Input", "Kind", "Time (s)", "Size (sigma)", "Seen in"], rows, left=2)
+            + '<p class="note">Sizes in the channel\'s noise level per sample. The identified errors assume '
+            "healthy inputs: a fault here biases them; check the record around these times.</p>")
+
+
 def _parameters(result) -> str:
     """Sec. 3: the identified errors laid out like Table 1, in display units."""
     p = result.parameters
@@ -360,6 +380,7 @@ def render_report(result, *, title: str | None = None, dpi: int = F.DPI) -> str:
         ("summary", "Summary", _header(r)),
         ("warnings", "Warnings", _warnings(r)),
         ("verdict", "Consistency verdict", _verdict(r)),
+        *([("faults", "Input faults", faults)] if (faults := _input_faults(r)) else []),
         ("parameters", "Identified measurement errors (Table 1)", _parameters(r)),
         ("initial", "Initial consistency check (Figs. 2 and 3)", _initial_check(r, dpi)),
         ("after", "Consistency check after identification (Figs. 4 to 6)", _after(r, dpi)),
