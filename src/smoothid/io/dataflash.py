@@ -22,6 +22,7 @@ ArduPilot (time: ``TimeUS``):
 from __future__ import annotations
 
 import contextlib
+import re
 from pathlib import Path
 
 import numpy as np
@@ -89,8 +90,24 @@ def _integrity(r) -> tuple[int, int, int, int]:
     return int(o.size), skipped, int(o[-1] + L[-1]), int(r.data_len)
 
 
-def _si_factor(r, msg: str, field: str, default: str) -> float:
-    """Factor to SI, from the field's FMTU unit if pint understands it, else the preset default."""
+#: ArduPilot stores these quantities as integers of a hundredth of the unit. Logged with a
+#: multiplier format character (c C e E) pymavlink returns the unit; logged as a plain integer
+#: (h H i I b B, some firmware generations) the value is still in hundredths.
+_CENTI = {"deg": "cdeg", "m": "cm", "m/s": "cm/s", "deg/s": "cdeg/s"}
+_PLAIN_INT = "bBhHiI"
+
+
+def _format_char(r, msg: str, field: str) -> str:
+    try:
+        fmt = r.formats[r.name_to_id[msg]]
+        return fmt.format[fmt.colhash[field]]
+    except (KeyError, IndexError):
+        return ""
+
+
+def _si_factor(r, msg: str, field: str, default: str, notes: list[str] | None = None) -> float:
+    """Factor to SI: from the field's FMTU unit if pint understands it, else the preset
+    default for the generation the format character shows (``_CENTI``)."""
     target = _TARGET[default]
     try:
         fmt = r.formats[r.name_to_id[msg]]
@@ -102,23 +119,90 @@ def _si_factor(r, msg: str, field: str, default: str) -> float:
             return _factor(u, target)
         except ValueError:
             pass  # unknown FMTU spelling: trust the preset
+    char = _format_char(r, msg, field)
+    if default in _CENTI and char in _PLAIN_INT:
+        if notes is not None:
+            notes.append(f"{msg}.{field} is logged as a plain integer (format '{char}'): read as {_CENTI[default]}")
+        return _factor(_CENTI[default], target)
     return _factor(default, target)
 
 
-def _collect(r, preset: dict, px4: bool, source: str):
-    """Per message: time (s) and one float array per preset field (SI, plus ``raw:<field>``)."""
+_VERSION = re.compile(r"(ArduPlane|ArduCopter|ArduRover|ArduSub|APM:Plane|APM:Copter|APM:Rover|Plane|Copter|Rover)"
+                      r"\s+V?(\d+)\.(\d+)(?:\.(\d+))?", re.IGNORECASE)
+
+
+def firmware_version(texts) -> tuple[str, tuple[int, int, int]] | None:
+    """``(vehicle, (major, minor, patch))`` from the log's MSG texts ("ArduPlane V3.8.2-dev")."""
+    for text in texts:
+        m = _VERSION.search(str(text))
+        if m:
+            return m.group(1), (int(m.group(2)), int(m.group(3)), int(m.group(4) or 0))
+    return None
+
+
+#: ArduPilot moved from ``TimeMS`` (ms since boot) to ``TimeUS`` (µs) with 3.3 (2015).
+_TIMEUS_SINCE = (3, 3, 0)
+_TIME_FIELDS = ("TimeUS", "TimeMS", "TimeMs", "Time")
+
+
+def _time_field(r, name: str, names, version) -> tuple[str | None, float]:
+    """(field, factor to s) of a message's boot time: the FMTU unit where the log has one,
+    else the field's name (TimeUS, TimeMS), else the firmware generation."""
+    for f in _TIME_FIELDS:
+        if f not in names:
+            continue
+        try:
+            fmt = r.formats[r.name_to_id[name]]
+            u = fmt.get_unit(f) if fmt.units else ""
+        except (KeyError, ValueError):
+            u = ""
+        if u:
+            try:
+                return f, _factor(u, "s")
+            except ValueError:
+                pass
+        if f == "TimeUS":
+            return f, 1e-6
+        if f in ("TimeMS", "TimeMs"):
+            return f, 1e-3
+        old = version is not None and version[1] < _TIMEUS_SINCE
+        return f, 1e-3 if old else 1e-6
+    return None, 0.0
+
+
+def _collect(r, preset: dict, px4: bool, source: str, notes: list[str]):
+    """Per message: time (s since boot) and one float array per preset field (SI, plus
+    ``raw:<field>``).
+
+    ArduPilot time: ``TimeUS`` or ``TimeMS`` (:func:`_time_field`). The GPS message of the
+    ``TimeMS`` generation (ArduPilot before 3.3) holds the GPS *time of week* in ``TimeMS``
+    (with ``Week``): its boot time is the field ``T`` where logged, else the time of week
+    aligned to the boot time of the messages logged before it (the median offset over all
+    fixes, :func:`_align_time_of_week`).
+    """
     rows: dict[str, list] = {m: [] for m in preset if m in r.name_to_id}
-    types = list(rows) + (["TIME"] if px4 else [])
+    types = list(rows) + (["TIME"] if px4 else []) + (["MSG"] if "MSG" in r.name_to_id else [])
     checked: set[str] = set()
     fields = {m: [f for f, _ in preset[m]] for m in rows}
     t_now = None
     before_time = 0
     skipped_types: dict[str, str] = {}
+    version = None
+    timing: dict[str, tuple[str | None, float]] = {}
+    tow: dict[str, list] = {}  # GPS without a boot time: (row, stream time, GPS time)
+    gps_t: set[str] = set()
+    t_stream = float("nan")
     while True:
         m = r.recv_match(type=types)
         if m is None:
             break
         name = m.get_type()
+        if name == "MSG":
+            if version is None:
+                version = firmware_version([getattr(m, "Message", "")])
+            continue
+        names = m._fieldnames
+        gps_week = None
         if px4:
             if name == "TIME":
                 t_now = m.StartTime * 1e-6
@@ -128,17 +212,30 @@ def _collect(r, preset: dict, px4: bool, source: str):
                 continue
             t = t_now
         else:
-            names = m._fieldnames
-            if "TimeUS" in names:
-                t = m.TimeUS * 1e-6
-            elif "TimeMS" in names:
-                t = m.TimeMS * 1e-3
-            else:
+            if name not in timing:
+                timing[name] = _time_field(r, name, names, version)
+            tf, factor = timing[name]
+            if tf is None:
+                if name == "IMU":
+                    raise InputError(
+                        f"{source}: message IMU has no time field (fields {', '.join(names)}): ArduPilot logs older "
+                        "than 3.1 (2013) carry no time stamps and are not supported"
+                    )
                 continue
             if "I" in names and m.I != 0:
                 continue
             if name in _EKF_CORE and "C" in names and m.C != 0:
                 continue
+            if name in ("GPS", "GPS2") and tf != "TimeUS" and "Week" in names:  # time of week, not boot
+                gps_week = float(m.Week) * 604800.0 + float(getattr(m, tf)) * 1e-3
+                if "T" in names:
+                    t = float(m.T) * 1e-3
+                    gps_t.add(name)
+                else:
+                    t = float("nan")
+            else:
+                t = float(getattr(m, tf)) * factor
+                t_stream = t
         if name not in checked:
             missing = [f for f in fields[name] if f not in m._fieldnames]
             if missing and name == "IMU":
@@ -148,21 +245,53 @@ def _collect(r, preset: dict, px4: bool, source: str):
                 types.remove(name)
                 continue
             checked.add(name)
+        if gps_week is not None and not np.isfinite(t):
+            tow.setdefault(name, []).append((len(rows[name]), t_stream, gps_week))
         rows[name].append([t] + [getattr(m, f) for f in fields[name]])
+    if version is not None:
+        notes.append(f"firmware {version[0]} {'.'.join(map(str, version[1]))} (from the log's MSG text)")
+    for name in sorted(gps_t):
+        notes.append(f"{name}: boot time from its field T (ms); its TimeMS is the GPS time of week")
     out = {}
     for name, rr in rows.items():
         if not rr:
             continue
         a = np.asarray(rr, dtype=np.float64)
+        if name in tow:
+            _align_time_of_week(a, tow[name], name, notes)
         d = {"t": a[:, 0]}
         for k, (f, default) in enumerate(preset[name]):
             d[f] = d["raw:" + f] = a[:, k + 1]  # raw: as logged, for [channels] mappings
-            if default and f not in _NO_CONVERSION:
-                fac = _si_factor(r, name, f, default)
+            if f in _NO_CONVERSION:
+                if _format_char(r, name, f) in _PLAIN_INT:  # raw 1e-7 degrees (no 'L' multiplier)
+                    d[f] = d[f] * 1e-7
+                continue
+            if default:
+                fac = _si_factor(r, name, f, default, notes)
                 if fac != 1.0:
                     d[f] = d[f] * fac
         out[name] = d
     return out, before_time, skipped_types
+
+
+def _align_time_of_week(a: np.ndarray, entries: list, name: str, notes: list[str]) -> None:
+    """Boot times (column 0 of ``a``, in place) of GPS messages that carry only the GPS time of
+    week: the GPS time minus its median offset to the boot time of the message logged just
+    before each. The median removes the logging latency's jitter; GPS keeps its own spacing."""
+    idx = np.array([e[0] for e in entries], dtype=int)
+    stream = np.array([e[1] for e in entries], dtype=float)
+    gps = np.array([e[2] for e in entries], dtype=float)
+    valid = gps > 604800.0  # week 0: no GPS time yet
+    ok = np.isfinite(stream) & valid
+    if not ok.any():
+        notes.append(f"{name}: its GPS time of week could not be aligned to the boot time (no fix with a "
+                     "time-stamped message before it); its samples are not used")
+        return
+    offset = float(np.median(gps[ok] - stream[ok]))
+    a[idx, 0] = np.where(valid, gps - offset, np.nan)
+    spread = float(np.median(np.abs(gps[ok] - stream[ok] - offset)))
+    notes.append(f"{name}: GPS time of week aligned to boot time (median offset over {int(ok.sum())} fixes, "
+                 f"spread {spread * 1e3:.0f} ms)")
 
 
 def _gnss(d: dict, fix_field: str, lon_field: str, config: Config, notes: list[str]) -> list[Stream]:
@@ -259,7 +388,7 @@ def read_dataflash(path: str | Path, config: Config, *, t_from=None, t_to=None, 
             if all(f != fld for f, _ in preset.setdefault(msg, [])):
                 preset[msg].append((fld, ""))
         with quiet():
-            data, before_time, skipped_types = _collect(r, preset, px4, source)
+            data, before_time, skipped_types = _collect(r, preset, px4, source, notes)
     finally:
         with contextlib.suppress(Exception):  # BufferError if pymavlink still holds a view
             r.data_map.close()
