@@ -13,10 +13,8 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from smoothid.aircraft.simulate import vsra_case
 from smoothid.check import check
 from smoothid.cli import app
-from smoothid.io import config_from_dict
 
 runner = CliRunner()
 G = 9.80665
@@ -33,9 +31,12 @@ def _static(n=400, dt=0.05):
                          "phi": e[:, 0], "theta": e[:, 1], "psi": 1.0 + e[:, 2]})
 
 
+ESTIMATE = "p.bias,q.bias,r.bias,ax.bias,az.bias"
+
+
 @pytest.fixture(scope="module")
 def static_result():
-    return check(_static(), estimate="p.bias,q.bias,r.bias,ax.bias,az.bias")
+    return check(_static(), estimate=ESTIMATE)
 
 
 # --- identifiability ------------------------------------------------------------------------
@@ -88,19 +89,23 @@ def _snapshot(out: Path) -> dict:
 
 @pytest.fixture
 def written(static_result, tmp_path):
+    """An earlier run's set (without the report, which takes long to draw)."""
+    from smoothid.report.outputs import write_outputs
+
+    out = tmp_path / "out"
+    write_outputs(static_result, out, report=False)
+    return out
+
+
+def test_outputs_are_one_set_with_a_status(static_result, tmp_path):
     from smoothid.report.outputs import write_outputs
 
     out = tmp_path / "out"
     write_outputs(static_result, out, report=True)
-    return out
-
-
-def test_outputs_are_one_set_with_a_status(written):
-    assert sorted(p.name for p in written.iterdir()) == ["parameters.json", "report.html", "smoothed.csv",
-                                                          "status.json"]
-    status = json.loads((written / "status.json").read_text())
+    assert sorted(p.name for p in out.iterdir()) == ["parameters.json", "report.html", "smoothed.csv", "status.json"]
+    status = json.loads((out / "status.json").read_text())
     assert status["status"] == "ok" and status["exit_code"] == 0
-    json.loads((written / "parameters.json").read_text(), parse_constant=pytest.fail)  # strict JSON: no NaN
+    json.loads((out / "parameters.json").read_text(), parse_constant=pytest.fail)  # strict JSON: no NaN
 
 
 @pytest.mark.parametrize("fault", [OSError(errno.ENOSPC, "No space left on device"), KeyboardInterrupt()],
@@ -122,13 +127,12 @@ def test_a_fault_between_two_files_leaves_the_old_set(static_result, written, mo
     monkeypatch.setattr(os, "fsync", failing_fsync)
     newer = replace(static_result, method="a later run")  # its parameters.json differs
     with pytest.raises(type(fault)):
-        write_outputs(newer, written, report=True)
+        write_outputs(newer, written, report=False)  # parameters.json reaches the disk, smoothed.csv fails
     monkeypatch.undo()
     assert _snapshot(written) == before
     assert not [p for p in written.parent.iterdir() if p.name.startswith(".out.")]  # no half-written folder left
     write_outputs(newer, written, report=False)  # and the next run replaces the whole set
     assert json.loads((written / "parameters.json").read_text())["method"] == "a later run"
-    assert not (written / "report.html").exists()
 
 
 # --- numerical failure ----------------------------------------------------------------------
@@ -142,7 +146,7 @@ def test_a_numerical_breakdown_is_exit_3_with_the_report(tmp_path, monkeypatch):
 
     monkeypatch.setattr(run, "run_method", broken)
     path = tmp_path / "flight.csv"
-    _static(n=200).to_csv(path, index=False)
+    _static().to_csv(path, index=False)  # the shapes of static_result: its kernels are compiled
     out = tmp_path / "out"
     res = runner.invoke(app, ["check", str(path), "--out", str(out), "--quiet"])
     assert res.exit_code == 3, (res.stdout, res.stderr)
@@ -159,16 +163,15 @@ def test_a_numerical_breakdown_is_exit_3_with_the_report(tmp_path, monkeypatch):
 
 
 @pytest.fixture(scope="module")
-def faulty():
-    """20 s of the VSRA case with a 0.5 rad/s one-sample spike in q at t = 10 s and the yaw
-    gyro's bias jumping by 0.02 rad/s at t = 14 s."""
-    import tomllib
-
-    sim = vsra_case(seed=1, duration=20.0)
-    d = sim.data.copy()
+def faulty(static_result):
+    """The record of ``static_result`` (so its compiled kernels serve) with a 0.5 rad/s
+    one-sample spike in q at t = 10 s and the yaw gyro's bias jumping by 0.02 rad/s at 14 s.
+    (The simulated VSRA flights, clean and with the same faults, are measured in
+    docs/reliability.md.)"""
+    d = _static()
     d.loc[d.time == 10.0, "q"] += 0.5
     d.loc[d.time >= 14.0, "r"] += 0.02
-    return check(d, config_from_dict(tomllib.loads(sim.config_toml())))
+    return check(d, estimate=ESTIMATE)
 
 
 def test_input_faults_are_named_with_their_times(faulty):

@@ -63,8 +63,8 @@ def _warnings(problem: CheckProblem, res, residual_stats: pd.DataFrame, consiste
         warnings.insert(0, f"the identification did not converge: {res.message}")
     for row in consistency.itertuples():
         if getattr(row, "role", "output") == "input":
-            if not row.consistent:
-                warnings.append(f"input {row.channel} has faults in its smoothed sensor noise: {row.detail}")
+            if row.cause == "input fault":
+                warnings.append(f"input {row.channel} has faults: {row.detail}")
             continue
         if not row.consistent:
             cause = f"; likely cause: {row.cause}" if isinstance(row.cause, str) else ""

@@ -304,7 +304,7 @@ def check_rate_units(record: FlightRecord) -> None:
         raise InputError(
             f"{record.source}: {_labels(record, ('phi', 'theta'))}: the attitudes change {slope:.3g} "
             "times faster than the rate gyros turn them (1 expected): they look like degrees; "
-            f"{_fix(record, 'phi', 'deg')} (and theta, psi)"
+            f"{_fix(record, 'phi', 'deg')} (and the other attitudes)"
         )
     if 1.0 / (2.0 * k) <= slope <= 2.0 / k and all(_stated(record, c) is None for c in ("p", "q", "r")):
         raise InputError(
