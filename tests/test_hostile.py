@@ -7,7 +7,6 @@ column or key, what was expected and the fix. See docs/reliability.md.
 """
 
 import json
-import math
 import os
 from pathlib import Path
 
@@ -155,9 +154,7 @@ def test_vertical_accelerometer_of_the_wrong_sign_is_refused(tmp_path):
     df = _frame()
     df["az"] = +G
     _refused([_csv(tmp_path, df), "--out", str(tmp_path / "o")], "median of az is +9.81", "sign = -1")
-    cfg = tmp_path / "cfg.toml"
-    cfg.write_text("[plausibility]\nenabled = false\n")
-    check_record(read_record(df), config_from_dict({"plausibility": {"enabled": False}}))
+    check_record(read_record(df), config_from_dict({"plausibility": {"enabled": False}}))  # inverted flight
 
 
 @pytest.mark.parametrize("unit, factor", [("ms", 1e3), ("us", 1e6)])

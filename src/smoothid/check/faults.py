@@ -15,7 +15,10 @@ same for every method), so a size is independent of the fault itself:
 * **step** (w-hat): the mean over ``STEP_WINDOW`` seconds after a time differs from the mean
   over the same time before by more than ``STEP_SIGMAS``, away from any excursion;
 * **spike** (raw input): a sample farther than ``RAW_SPIKE_SIGMAS`` from the median of its
-  four neighbours, measured in the raw channel's own noise level. The smoothing spreads a
+  four neighbours, measured in the raw channel's own noise level (or the spread of those
+  deviations, where a noise-free signal makes the noise level meaningless), and
+  ``RAW_SPIKE_CONTRAST`` times farther than its two neighbours are apart (a kink or a step
+  of the signal is no spike). The smoothing spreads a
   single bad sample into a bump (and the identification may move to explain it), so the raw
   test gives the exact time of a glitch such as a failing gyro's 49 rad/s.
 
@@ -46,7 +49,8 @@ from .noise import estimate_noise_sigma
 from .problem import CheckProblem
 from .verdict import verdict_json
 
-__all__ = ["FAULT_SIGMAS", "SPIKE_DURATION", "STEP_WINDOW", "STEP_SIGMAS", "RAW_SPIKE_SIGMAS", "MAX_FAULTS",
+__all__ = ["FAULT_SIGMAS", "SPIKE_DURATION", "STEP_WINDOW", "STEP_SIGMAS", "RAW_SPIKE_SIGMAS", "RAW_SPIKE_CONTRAST",
+           "MAX_FAULTS",
            "Fault", "input_faults", "with_inputs", "consistency_json", "fault_table"]
 
 #: A smoothed input noise sample beyond this many sigmas (the channel's noise level) is a fault.
@@ -60,6 +64,8 @@ STEP_SIGMAS = 2.0
 #: A raw input sample this many of its channel's noise levels from the median of its
 #: neighbours is a spike.
 RAW_SPIKE_SIGMAS = 50.0
+#: ... and deviates this many times more than its two neighbours differ from each other.
+RAW_SPIKE_CONTRAST = 10.0
 #: At most this many faults are listed per channel (the largest).
 MAX_FAULTS = 10
 
@@ -118,13 +124,19 @@ def _raw_spikes(c: str, t: np.ndarray, x: np.ndarray) -> list[Fault]:
     """Samples far from the median of their four neighbours, in the raw channel's noise."""
     if x.size < 9:
         return []
-    sigma = max(estimate_noise_sigma(x), channels.channel(c).noise_floor)
     pad = np.concatenate([x[:1].repeat(2), x, x[-1:].repeat(2)])
     neigh = np.stack([pad[0:-4], pad[1:-3], pad[3:-1], pad[4:]])
     dev = x - np.median(neigh, axis=0)
+    # the channel's noise, or the spread of the deviations themselves where the signal is
+    # smoother than its curvature (a noise-free simulation): a spike stands out of both
+    spread = 1.4826 * float(np.median(np.abs(dev - np.median(dev))))
+    sigma = max(estimate_noise_sigma(x), spread, channels.channel(c).noise_floor)
     z = np.abs(dev) / sigma
+    # and out of the signal's own motion: a spike leaves and comes back, so it deviates far
+    # more than its neighbours differ from each other (a kink or a step does not)
+    contrast = np.abs(dev) > RAW_SPIKE_CONTRAST * np.abs(pad[3:-1] - pad[1:-3])
     return [Fault(c, float(t[i]), "spike", float(z[i]), float(dev[i]), float(t[i]), "input")
-            for a, b in _runs(z > RAW_SPIKE_SIGMAS) for i in [a + int(np.argmax(z[a:b]))]]
+            for a, b in _runs((z > RAW_SPIKE_SIGMAS) & contrast) for i in [a + int(np.argmax(z[a:b]))]]
 
 
 def input_faults(problem: CheckProblem, res: IdentificationResult) -> list[Fault]:
