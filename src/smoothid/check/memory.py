@@ -2,12 +2,19 @@
 
 A check's peak resident memory grows linearly with the number of samples (the smoother keeps
 per-sample Jacobians, information matrices and their parameter columns for the backward and
-forward sweeps). Measured with ``/usr/bin/time -v`` on ``smoothid check`` of the VSRA case
-resampled at 20, 100, 200 and 400 Hz (2,901 to 58,001 samples, 9 states, 15 outputs, 9
-parameters; docs/reliability.md): about ``BASE_BYTES`` plus ``BYTES_PER_SAMPLE`` per sample.
-The estimate is :func:`peak_bytes`, the one place to update when the engine's memory changes
-(the speed work aims at 2 KB per sample for the smoother); a larger model (more outputs or
-parameters) is scaled by the size of its per-sample matrices relative to the measured case.
+forward sweeps). Measured with ``/usr/bin/time -v`` on ``smoothid check``
+(``benchmarks/memory_per_sample.py``; docs/reliability.md):
+
+* the VSRA case (9 states, 15 outputs, 9 parameters) at 20 to 400 Hz, 2,901 to 58,001
+  samples: 770 MB + 20.3 kB per sample;
+* an attitude-only record (3 outputs, 6 parameters), 50,000 and 200,000 samples: 810 MB +
+  15.9 kB per sample.
+
+:func:`peak_bytes` is the one estimate: ``BASE_BYTES`` plus, per sample, ``PER_SAMPLE_FIXED``
+(scaled with n^2 for a larger state) and ``PER_SAMPLE_FLOAT`` bytes per float of the
+per-sample matrices (:func:`_per_sample_size`), the two fitted to the two measured problems.
+It is the place to update when the engine's memory changes (the speed work aims at 2 KB per
+sample for the smoother).
 
 :func:`guard_memory` compares the estimate with the memory available (``MemAvailable`` of
 ``/proc/meminfo``, a cgroup limit if lower) and raises InputError with the advice to check a
@@ -21,30 +28,35 @@ from pathlib import Path
 
 from smoothid.errors import InputError
 
-__all__ = ["BASE_BYTES", "BYTES_PER_SAMPLE", "MEMORY_MARGIN", "peak_bytes", "available_memory", "guard_memory"]
+__all__ = ["BASE_BYTES", "PER_SAMPLE_FIXED", "PER_SAMPLE_FLOAT", "MEMORY_MARGIN", "bytes_per_sample", "peak_bytes",
+           "available_memory", "guard_memory"]
 
 #: Resident memory of a check before any sample (Python, JAX, compiled kernels), bytes.
-BASE_BYTES = 770e6
-#: Peak resident memory per sample of the measured case (9 states, 15 outputs, 9 parameters),
-#: bytes: ``benchmarks/memory_per_sample.py`` (2,901 to 58,001 samples: 830 MB to 1.94 GB).
-BYTES_PER_SAMPLE = 20.2e3
-#: The measured case's sizes, to scale other problems by.
-_MEASURED = dict(n=9, m=15, k=9)
+BASE_BYTES = 800e6
+#: Per-sample bytes that do not depend on the outputs and parameters (9 states).
+PER_SAMPLE_FIXED = 11.35e3
+#: Bytes per float of the per-sample matrices (about two float64 copies of each).
+PER_SAMPLE_FLOAT = 16.7
 #: Use at most this fraction of the available memory.
 MEMORY_MARGIN = 0.8
 
 
 def _per_sample_size(n: int, m: int, k: int) -> float:
-    """Floats per sample the smoother holds, up to a constant: Jacobians (n x n, n x m),
-    information (n x n) and the parameter columns (n x k, m x k)."""
+    """Floats per sample of the smoother's main arrays: the transition and measurement
+    Jacobians (n x n, m x n), the information matrix (n x n) and the columns of the parameter
+    responses and residuals ((n + m) x (k + 1))."""
     return n * n + n * m + n * n + (n + m) * (k + 1)
 
 
+def bytes_per_sample(n: int = 9, m: int = 15, k: int = 9) -> float:
+    """Peak bytes per sample of a problem with n states, m outputs and k parameters (20.3 kB
+    for the VSRA case, 15.9 kB for attitudes alone, as measured)."""
+    return PER_SAMPLE_FIXED * (n / 9.0) ** 2 + PER_SAMPLE_FLOAT * _per_sample_size(n, m, k)
+
+
 def peak_bytes(N: int, n: int = 9, m: int = 15, k: int = 9) -> float:
-    """Estimated peak resident memory of a check of ``N`` samples, ``n`` states, ``m``
-    outputs and ``k`` estimated parameters (module docstring)."""
-    scale = _per_sample_size(n, m, k) / _per_sample_size(**_MEASURED)
-    return BASE_BYTES + float(N) * BYTES_PER_SAMPLE * max(scale, 0.25)
+    """Estimated peak resident memory of a check of ``N`` samples (module docstring)."""
+    return BASE_BYTES + float(N) * bytes_per_sample(n, m, k)
 
 
 def _cgroup_limit() -> float | None:

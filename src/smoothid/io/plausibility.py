@@ -10,9 +10,9 @@ when it cannot be what it claims to be (docs/reliability.md lists every check, m
   written without its unit. Only for a time column whose unit the source did not state.
 * **gaps** (:func:`find_gaps`, :func:`check_gaps`): a step of the IMU time base above
   ``[segment] max_gap`` times its median interval. The model would integrate the rates
-  straight across it (measured: a 0.45 s gap in a roll-in moves the VSRA biases by 25
-  standard errors), so the record is refused, naming the gap. The several-manoeuvre problem
-  (issue 11) will split at the gaps :func:`find_gaps` returns instead.
+  straight across it (measured: a step of 10 intervals, 0.5 s, in the VSRA roll-in moves the
+  estimates by 25 standard errors), so the record is refused, naming the gap. The
+  several-manoeuvre problem (issue 11) will split at the gaps :func:`find_gaps` returns.
 * **angles** (:func:`check_angles`): a sample beyond its channel's span (the catalogue: pi
   for roll, pi/2 for pitch and elevation, one turn for a heading) is not in radians; most
   likely degrees (or centidegrees).
