@@ -195,3 +195,15 @@ def test_input_faults_are_marked_in_the_report(faulty):
 
     html = _input_faults(faulty)
     assert html and "Pitch rate q" in html and "raw samples" in html and ">10<" in html
+
+
+def test_a_gyro_failing_at_the_end_of_the_flight_is_flagged(static_result):
+    """The issue's real flight ended in a 49 rad/s roll-gyro spike and passed with no warning:
+    nothing comes after it, so neither the smoothing nor a spike test can see it return."""
+    d = _static()
+    d.loc[d.index[-5:], "p"] = 49.0
+    res = check(d, estimate=ESTIMATE)
+    p = res.consistency.set_index("channel").loc["p"]
+    assert not p["consistent"] and any(f["time"] == pytest.approx(19.75) for f in p["faults"]), p["faults"]
+    assert any(w.startswith("input p") and "19.75" in w for w in res.warnings), res.warnings
+    assert res.to_json()["consistent"] is False

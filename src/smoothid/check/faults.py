@@ -18,7 +18,10 @@ same for every method), so a size is independent of the fault itself:
   four neighbours, measured in the raw channel's own noise level (or the spread of those
   deviations, where a noise-free signal makes the noise level meaningless), and
   ``RAW_SPIKE_CONTRAST`` times farther than its two neighbours are apart (a kink or a step
-  of the signal is no spike). The smoothing spreads a
+  of the signal is no spike);
+* **step** (raw input): one increment as far beyond the increments' noise and beside it (a
+  bias that jumps between two samples; a gyro that fails in the last samples of the record,
+  where the smoothing has no later data to show it and a spike test no sample after it). The smoothing spreads a
   single bad sample into a bump (and the identification may move to explain it), so the raw
   test gives the exact time of a glitch such as a failing gyro's 49 rad/s.
 
@@ -139,6 +142,22 @@ def _raw_spikes(c: str, t: np.ndarray, x: np.ndarray) -> list[Fault]:
             for a, b in _runs((z > RAW_SPIKE_SIGMAS) & contrast) for i in [a + int(np.argmax(z[a:b]))]]
 
 
+def _raw_jumps(c: str, t: np.ndarray, x: np.ndarray) -> list[Fault]:
+    """Steps of the raw samples: one increment ``RAW_SPIKE_SIGMAS`` of the increments' noise
+    and ``RAW_SPIKE_CONTRAST`` times larger than the increments beside it (a spike has two,
+    of opposite sign, beside each other; a signal's kink none). A jump to the end of the
+    record, such as a gyro failing in the last samples, is a step with nothing after it."""
+    if x.size < 9:
+        return []
+    d = np.diff(x)
+    spread = 1.4826 * float(np.median(np.abs(d - np.median(d))))
+    sigma = max(math.sqrt(2.0) * estimate_noise_sigma(x), spread, channels.channel(c).noise_floor)
+    beside = np.maximum(np.abs(np.concatenate([[0.0], d[:-1]])), np.abs(np.concatenate([d[1:], [0.0]])))
+    big = (np.abs(d) > RAW_SPIKE_SIGMAS * sigma) & (np.abs(d) > RAW_SPIKE_CONTRAST * beside)
+    return [Fault(c, float(t[i + 1]), "step", float(abs(d[i]) / sigma), float(d[i]), float(t[i + 1]), "input")
+            for i in np.flatnonzero(big)]
+
+
 def input_faults(problem: CheckProblem, res: IdentificationResult) -> list[Fault]:
     """Faults of every input channel (module docstring), in channel and time order."""
     w = np.asarray(res.noise, dtype=float)
@@ -147,7 +166,8 @@ def input_faults(problem: CheckProblem, res: IdentificationResult) -> list[Fault
     usable = w.ndim == 2 and w.shape[0] >= 10 and bool(np.all(np.isfinite(w)))
     out: list[Fault] = []
     for j, c in enumerate(INPUT_CHANNELS):
-        found = _raw_spikes(c, t_all, problem.record.channels[c].to_numpy(dtype=float))
+        raw = problem.record.channels[c].to_numpy(dtype=float)
+        found = _raw_spikes(c, t_all, raw) + _raw_jumps(c, t_all, raw)
         if usable:
             x = w[:, j]
             sigma = max(float(problem.levels[c].sigma), channels.channel(c).noise_floor)
