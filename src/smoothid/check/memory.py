@@ -111,7 +111,7 @@ def guard_memory(source: str, N: int, n: int, m: int, k: int, duration: float, l
         advice = (f"check a shorter segment (--from/--to: about {span:.0f} s, {fits} samples, fit) or a decimated "
                   "record" if fits >= 100 else "free memory first: not even a short segment fits")
         raise InputError(
-            f"{source}: a check of {N} samples needs about {need / 1e9:.1f} GB of memory, {avail / 1e9:.1f} GB "
-            f"are available; {advice}"
+            f"{source}: a check of {N} samples needs about {need / 1e9:.1f} GB of memory, more than the "
+            f"{budget / 1e9:.1f} GB it may use ({MEMORY_MARGIN:.0%} of the {avail / 1e9:.1f} GB available); {advice}"
         )
     return need
