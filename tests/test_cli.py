@@ -213,6 +213,15 @@ def test_piped_error_from_a_real_pipe_and_no_matplotlib(tmp_path):
     assert proc.stdout.strip() == "[]"
 
 
+def test_python_dash_m_smoothid_is_the_command_line(tmp_path):
+    # `python -m smoothid check ...` (no __main__ module made it a traceback-free exit 1 with
+    # "is a package and cannot be directly executed")
+    proc = subprocess.run([sys.executable, "-m", "smoothid", "check", str(tmp_path / "nope.csv"), "-o",
+                           str(tmp_path / "out")], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.startswith("smoothid: error: ") and proc.stderr.count("\n") == 1 and "nope.csv" in proc.stderr
+
+
 def test_progress_and_warnings_are_plain_lines_when_piped(case, tmp_path, capfd):
     _, folder = case
     code, out, err = _piped(capfd, "check", str(folder / "flight.csv"), "--config", str(folder / "config.toml"),
