@@ -197,6 +197,22 @@ def test_input_faults_are_marked_in_the_report(faulty):
     assert html and "Pitch rate q" in html and "raw samples" in html and ">10<" in html
 
 
+def test_input_faults_reach_the_verdict_of_the_report_and_summary(faulty):
+    """Merged with issue 9's verdict: the banner is not "CONSISTENT" while an input has faults,
+    names them, counts output channels only; the faults table follows the verdict."""
+    from smoothid.report.html import render_report
+
+    html = render_report(faulty)
+    banner = html[html.index('<div class="banner'):]
+    banner = banner[: banner.index("</div>")]
+    n_out = int((faulty.consistency.role == "output").sum())
+    assert "NOT CONSISTENT" in banner and "Inputs with faults: q, r" in banner, banner
+    assert f"All {n_out} output channels" in banner or f"of {n_out} output channels" in banner, banner
+    assert "<h3>Input faults</h3>" in html
+    head = faulty.summary().splitlines()[0]
+    assert head.startswith("NOT CONSISTENT") and f"of {n_out} output channels" in head and "q, r" in head, head
+
+
 def test_a_gyro_failing_at_the_end_of_the_flight_is_flagged(static_result):
     """The issue's real flight ended in a 49 rad/s roll-gyro spike and passed with no warning:
     nothing comes after it, so neither the smoothing nor a spike test can see it return."""
