@@ -125,3 +125,22 @@ def test_wind_without_air_data_is_refused():
     with pytest.raises(InputError, match="no air data"):
         check(sim.data, config_from_dict({"wind": {"model": "constant"}, "radars": {k: {"position": list(v)}
                                                                                     for k, v in sim.radars.items()}}))
+
+
+def test_a_delay_longer_than_a_short_record_leaves_its_channels_empty():
+    """A 0.55 s record shifted by a 0.9 s delay (within max_delay, 18 samples > 12): no sample
+    of the group has a partner. The shift indexed past the record's end (a ValueError that the
+    real 1 s ArduPlane bench log turned into a "numerical failure")."""
+    import pandas as pd
+
+    from smoothid.check import build_problem
+    from smoothid.io import read_record
+
+    t = np.arange(12) * 0.05
+    d = pd.DataFrame({"time": t, "p": 0.1, "q": 0.0, "r": 0.0, "ax": 0.0, "ay": 0.0, "az": -9.80665,
+                      "phi": 0.1 * t, "theta": 0.0, "psi": 1.0})
+    cfg = config_from_dict({"delays": {"attitude": ["phi", "theta", "psi"]},
+                            "estimate": {"parameters": ["p.bias", "attitude.delay"]}})
+    shifted = build_problem(read_record(d, cfg), cfg).with_delay_bases({"attitude": 0.9})
+    assert not np.asarray(shifted.data.mask).any()
+    assert np.isnan(shifted.unshift(np.ones((12, 3)))).all()

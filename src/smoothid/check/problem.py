@@ -106,13 +106,14 @@ class CheckProblem(Problem):
         weights = replace(self.weights, theta0=jnp.asarray(theta0))
         shifted = replace(self, weights=weights, theta=start)
         z = self.record.channels[list(self.outputs)].to_numpy(dtype=float)
-        n = shifted._shifts()
+        N = z.shape[0]
+        n = np.clip(shifted._shifts(), -N, N)  # a shift beyond a short record leaves no sample
         zs = np.full_like(z, np.nan)
         for j, k in enumerate(n):
             if k >= 0:
-                zs[: z.shape[0] - k, j] = z[k:, j]
+                zs[: N - k, j] = z[k:, j]
             else:
-                zs[-k:, j] = z[: z.shape[0] + k, j]
+                zs[-k:, j] = z[: N + k, j]
         mask = np.isfinite(zs)
         data = replace(self.data, z=jnp.asarray(np.where(mask, zs, 0.0)), mask=jnp.asarray(mask))
         return replace(shifted, data=data)
@@ -122,7 +123,7 @@ class CheckProblem(Problem):
         where a shifted sample has no partner)."""
         out = np.full_like(np.asarray(values, dtype=float), np.nan)
         N = out.shape[0]
-        for j, k in enumerate(self._shifts()):
+        for j, k in enumerate(np.clip(self._shifts(), -N, N)):
             if k >= 0:
                 out[k:, j] = values[: N - k, j]
             else:
