@@ -223,3 +223,116 @@ def test_a_gyro_failing_at_the_end_of_the_flight_is_flagged(static_result):
     assert not p["consistent"] and any(f["time"] == pytest.approx(19.75) for f in p["faults"]), p["faults"]
     assert any(w.startswith("input p") and "19.75" in w for w in res.warnings), res.warnings
     assert res.to_json()["consistent"] is False
+
+
+# --- a check of several segments (issue 11) meets the same contract ------------------------
+
+
+def _two_csv(tmp_path, second: pd.DataFrame) -> tuple[str, str]:
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    _static().to_csv(a, index=False)
+    second.to_csv(b, index=False)
+    return str(a), str(b)
+
+
+def test_a_gap_in_one_segment_is_refused_naming_that_file(tmp_path):
+    """Every segment's record goes through the input contract: a 5.05 s hole in the second
+    record (rows 9.95 s to 15 s, 101 intervals of 50 ms) is exit 2, one line naming that file
+    and the split that avoids it; status.json says the run failed."""
+    from smoothid.check.problem import build_problem  # noqa: F401 (the split below must build)
+    from smoothid.io import config_from_dict, read_record
+    from smoothid.io.plausibility import check_record
+
+    d = _static()
+    a, b = _two_csv(tmp_path, d[~((d.time > 9.96) & (d.time < 14.99))])
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["check", a, b, "--estimate", ESTIMATE, "--out", str(out), "--quiet"])
+    assert res.exit_code == 2, (res.stdout, res.stderr)
+    err = res.stderr.strip()
+    assert "Traceback" not in res.stderr and err.startswith("smoothid: error:") and "\n" not in err, err
+    assert err.startswith(f"smoothid: error: {b}: gap in the IMU time base") and a not in err, err
+    for words in ("of 5.05 s at 9.95 s", "t = 9.95 s to 15 s", "[[segments]]", 'to = 9.95', 'from = 15',
+                  "--from/--to"):
+        assert words in err, (words, err)
+    status = json.loads((out / "status.json").read_text())
+    assert status["status"] == "failed" and status["exit_code"] == 2 and "gap" in status["message"]
+    assert a in status["source"] and b in status["source"]
+    # the advice works: each side of the gap meets the contract
+    cfg = config_from_dict({})
+    for lo, hi in ((None, 9.95), (15.0, None)):
+        check_record(read_record(b, cfg, t_from=lo, t_to=hi), cfg)
+
+
+def test_a_gap_in_a_configured_segment_is_refused_naming_its_file(tmp_path):
+    d = _static()
+    _a, b = _two_csv(tmp_path, d[~((d.time > 9.96) & (d.time < 14.99))])
+    cfg = tmp_path / "segments.toml"
+    cfg.write_text('[[segments]]\nfile = "a.csv"\n\n[[segments]]\nfile = "b.csv"\nfrom = 2.0\n')
+    res = runner.invoke(app, ["check", "--config", str(cfg), "--out", str(tmp_path / "out"), "--quiet"])
+    assert res.exit_code == 2, (res.stdout, res.stderr)
+    assert f"{tmp_path / 'b.csv'}: gap in the IMU time base" in res.stderr and "[[segments]]" in res.stderr
+
+
+def test_the_memory_guard_counts_every_segment(tmp_path):
+    """Two records of 400 samples: the guard judges the 800 together (each segment's sweep is
+    kept until the shared step), at a limit where one alone would fit."""
+    from smoothid.check import CheckOptions
+    from smoothid.check.memory import MEMORY_MARGIN, guard_memory, peak_bytes
+    from smoothid.errors import InputError
+
+    a, b = _two_csv(tmp_path, _static())
+    limit = peak_bytes(600, 9, 3, 5) / MEMORY_MARGIN  # between one record and two
+    guard_memory("one", 400, 9, 3, 5, 20.0, limit=limit)  # one alone fits
+    with pytest.raises(InputError, match=r"2 segments \(a\.csv, b\.csv\): a check of 800 samples needs"):
+        check([a, b], estimate=ESTIMATE, options=CheckOptions(memory_limit=limit))
+
+
+def test_a_numerical_breakdown_of_segments_is_exit_3_with_status(tmp_path, monkeypatch):
+    """The segmented identification breaking down is handled like a single record's: exit 3,
+    every segment NUMERICAL_FAILURE, parameters.json, status.json and the report written."""
+    import smoothid.check.segments as segments
+
+    def broken(*a, **k):
+        raise np.linalg.LinAlgError("Eigenvalues did not converge")
+
+    monkeypatch.setattr(segments, "identify_segments", broken)
+    a, b = _two_csv(tmp_path, _static())
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["check", a, b, "--estimate", ESTIMATE, "--out", str(out), "--quiet"])
+    assert res.exit_code == 3, (res.stdout, res.stderr)
+    assert "Traceback" not in res.stderr and "LinAlgError: Eigenvalues did not converge" in res.stderr
+    params = json.loads((out / "parameters.json").read_text(), parse_constant=pytest.fail)
+    assert params["status"] == "numerical_failure" and params["converged"] is False
+    assert len(params["segments"]) == 2 and all(v["stderr"] is None for v in params["parameters"].values())
+    status = json.loads((out / "status.json").read_text())
+    assert status["status"] == "numerical_failure" and status["exit_code"] == 3 and status["sources"] == [a, b]
+    html = (out / "report.html").read_text()
+    assert "NOT converged" in html and "Eigenvalues did not converge" in html
+
+
+def test_segments_judge_each_ones_inputs_and_flag_the_unidentifiable(static_result):
+    """Two records at rest, a 0.5 rad/s one-sample q spike at 10 s in the second: its q is
+    inconsistent, the first segment's inputs are not, and the segmented result is not
+    consistent. Nothing measures a velocity: ax.bias and az.bias stay unidentifiable in the
+    shared estimates (no standard error), the gyro biases do not."""
+    from smoothid.check import SegmentedResult
+    from smoothid.report.html import render_report
+
+    d = _static()
+    d.loc[d.time == 10.0, "q"] += 0.5
+    res = check([_static(), d], estimate=ESTIMATE)
+    assert isinstance(res, SegmentedResult) and res.converged, res.engine.message
+    first, second = (s.consistency.set_index("channel") for s in res.segments)
+    assert first.loc[first.role == "input", "consistent"].all(), first.loc[first.role == "input", "detail"]
+    assert not second.loc["q", "consistent"]
+    assert any(f["kind"] == "spike" and f["time"] == pytest.approx(10.0) for f in second.loc["q", "faults"])
+    assert res.consistent is False and res.to_json()["consistent"] is False
+    p = res.parameters
+    assert not p.loc["ax.bias", "identifiable"] and not p.loc["az.bias", "identifiable"]
+    assert p.loc["p.bias", "identifiable"] and 0 < p.loc["p.bias", "stderr"] < 1e-3
+    js = res.to_json()["parameters"]
+    assert js["az.bias"]["stderr"] is None and js["az.bias"]["identifiable"] is False
+    html = render_report(res)
+    banner = html[html.index('<div class="banner'):]
+    assert "Inputs with faults: q (segment 2)" in banner[: banner.index("</div>")]
+    assert "<h3>Input faults</h3>" in html

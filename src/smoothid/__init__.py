@@ -32,16 +32,19 @@ _LAZY = {
     "render_report": ("smoothid.report.html", "render_report"),
 }
 
-__all__ = ["check", *_LAZY, "__version__"]
+__all__ = ["batch", "check", *_LAZY, "__version__"]
+
+#: Packages that are callable (``smoothid.check(...)`` runs ``smoothid.check.check(...)``).
+_CALLABLE_PACKAGES = {"check": "smoothid.check", "batch": "smoothid.batch"}
 
 
 def __getattr__(name):
     # `smoothid.check` is the package smoothid/check/, which is callable: smoothid.check(...)
-    # runs smoothid.check.check(...).
+    # runs smoothid.check.check(...); smoothid.batch likewise.
     import importlib
 
-    if name == "check":
-        return importlib.import_module("smoothid.check")
+    if name in _CALLABLE_PACKAGES:
+        return importlib.import_module(_CALLABLE_PACKAGES[name])
     if name in _LAZY:
         module, attribute = _LAZY[name]
         value = getattr(importlib.import_module(module), attribute)
@@ -51,4 +54,4 @@ def __getattr__(name):
 
 
 def __dir__():
-    return sorted(set(__all__) | {"check"})
+    return sorted(set(__all__))

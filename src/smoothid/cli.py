@@ -2,7 +2,8 @@
 
 Exit codes: 0 success; 2 bad input (one line on stderr naming the file, column or key and
 the fix); 3 the identification did not converge (the outputs and the report are still
-written).
+written); for ``smoothid batch``, 3 when any flight failed or did not converge (the fleet
+files are still written) and 130 when interrupted (finished flights are kept).
 
 Output: results (tables) on stdout; progress, warnings and errors on stderr, each message one
 line that is never wrapped. On a terminal, tables are drawn with rich and progress is a
@@ -171,6 +172,9 @@ def _command_line(ctx: typer.Context) -> str:
         if v is None or v is False:
             continue
         v = v.value if isinstance(v, Enum) else v
+        if k == "inputs":  # smoothid batch's positional arguments
+            parts.extend(shlex.quote(str(i)) for i in v)
+            continue
         parts.append(str(v) if k == "flight" else (f"--{k.replace('_', '-')}" if v is True else
                                                    f"--{k.replace('_', '-')} {shlex.quote(str(v))}"))
     return " ".join(parts)
@@ -196,6 +200,23 @@ def _main_options(
     """Flight-test data consistency checks by nonlinear smoothing identification."""
 
 
+def _input_paths(flight, config) -> list:
+    """Every file a check reads: the records given, the configuration and the records of its
+    ``[[segments]]`` (relative to it). A configuration that does not load adds none: the check
+    reports it."""
+    paths = ([] if flight is None else [flight] if isinstance(flight, str) else list(flight)) + [config]
+    if config is not None:
+        from smoothid.io import load_config
+
+        try:
+            cfg = load_config(config)
+        except InputError:
+            return paths
+        base = Path(config).parent
+        paths += [e.file if Path(e.file).is_absolute() else str(base / e.file) for e in cfg.segments]
+    return paths
+
+
 def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=False, max_iterations=None,
                allow_truncated=False, strategy=None, truth=None, command=None):
     from dataclasses import replace
@@ -203,7 +224,7 @@ def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=F
     from smoothid.check import CheckOptions, check
     from smoothid.report.outputs import check_output_dir
 
-    out = check_output_dir(out, inputs=[flight, config])  # before any computation
+    out = check_output_dir(out, inputs=_input_paths(flight, config))  # before any computation
     options = CheckOptions()
     ident = options.identify
     if max_iterations is not None:
@@ -214,7 +235,8 @@ def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=F
 
     start = time.perf_counter()
     with _Progress(quiet) as progress:
-        progress.later(f"reading {flight}", f"read {flight} and built the problem")
+        what = flight if isinstance(flight, str) else (", ".join(flight) if flight else "the [[segments]]")
+        progress.later(f"reading {what}", f"read {what} and built the problem")
         result = check(flight, config, estimate=estimate, format=fmt, t_from=t_from, t_to=t_to,
                        method=method, allow_truncated=allow_truncated, options=options, progress=progress)
         if truth is not None:
@@ -266,8 +288,10 @@ def _truth_beside(flight: str) -> str | None:
 @app.command("check")
 def check_command(
     ctx: typer.Context,
-    flight: str = typer.Argument(..., metavar="FLIGHT",
-                                 help="Flight record: CSV, Parquet, MAT, ULog (.ulg), DataFlash (.bin, .px4log)."),
+    flights: Optional[list[str]] = typer.Argument(
+        None, metavar="FLIGHT...",
+        help="Flight record(s): CSV, Parquet, MAT, ULog (.ulg), DataFlash (.bin, .px4log). Several: manoeuvres "
+             "flown with the same sensors, identified together (or list them as [[segments]] in the TOML)."),
     config: Optional[str] = typer.Option(None, "--config", "-c", metavar="TOML", help="TOML configuration."),
     estimate: Optional[str] = typer.Option(None, "--estimate", "-e", metavar="NAMES",
                                            help="Parameters to estimate, e.g. p.bias,phi.scale "
@@ -296,7 +320,12 @@ def check_command(
     """Identify sensor errors, reconstruct the flight path, write parameters.json, smoothed.csv, report.html."""
     from smoothid.report.outputs import OutputDirError, write_status
 
-    truth = truth or _truth_beside(flight)
+    flights = list(flights or [])
+    if not flights and config is None:
+        _fail("no FLIGHT given (give one or more records, or a --config whose [[segments]] lists them)")
+    truth = truth or (_truth_beside(flights[0]) if flights else None)
+    flight = flights[0] if len(flights) == 1 else (flights or None)
+    source = ", ".join(flights) if flights else f"the [[segments]] of {config}"
     try:
         result, paths, elapsed = _run_check(flight, config, estimate, out, fmt.value if fmt else None, t_from, t_to,
                                             method.value, quiet, max_iterations, allow_truncated,
@@ -304,14 +333,14 @@ def check_command(
     except OutputDirError as exc:  # nothing may be written there
         _fail(str(exc))
     except InputError as exc:
-        write_status(out, "failed", str(exc), 2, flight)
+        write_status(out, "failed", str(exc), 2, source)
         _fail(str(exc))
     except OSError as exc:  # the disk refused the outputs; the folder keeps its earlier set
-        write_status(out, "failed", f"writing the outputs failed: {exc}", 2, flight)
+        write_status(out, "failed", f"writing the outputs failed: {exc}", 2, source)
         _fail(f"--out {out}: cannot write the outputs ({exc.strerror or exc}); the folder keeps what it held")
     except KeyboardInterrupt as exc:
         code = getattr(exc, "exit_code", 130)
-        write_status(out, "interrupted", f"interrupted (exit {code}) before the outputs were written", code, flight)
+        write_status(out, "interrupted", f"interrupted (exit {code}) before the outputs were written", code, source)
         _line(sys.stderr, "smoothid: interrupted; no outputs written")
         raise typer.Exit(code)
     _finish(result, paths, elapsed, quiet)
@@ -358,16 +387,79 @@ def inspect_command(
             _line(sys.stdout, f"note: {n}")
 
 
+@app.command("batch")
+def batch_command(
+    ctx: typer.Context,
+    inputs: list[str] = typer.Argument(..., metavar="INPUTS",
+                                       help="Flight records, or folders searched recursively for every supported format."),
+    config: Optional[str] = typer.Option(None, "--config", "-c", metavar="TOML",
+                                         help="TOML configuration, the same for every flight."),
+    out: Path = typer.Option(Path("smoothid-fleet"), "--out", "-o", metavar="DIR",
+                             help="Output folder: <name>/ per flight, fleet.parquet, fleet.csv, fleet.html."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS",
+                                            help="Dask scheduler address (tcp://host:port); default: a local cluster."),
+    workers: Optional[int] = typer.Option(None, "--workers", "-w", min=1, metavar="N",
+                                          help="Local worker processes (default: one per core); with --scheduler, "
+                                               "wait for that many."),
+    force: bool = typer.Option(False, "--force",
+                               help="Run every flight, even those whose outputs are newer than input and configuration."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress or summary; errors only."),
+):
+    """Check a fleet of flights on Dask; per-flight outputs plus fleet.parquet, fleet.csv, fleet.html."""
+    from smoothid.batch import BatchInterrupted, batch
+    from smoothid.batch.progress import PlainProgress, RichProgress
+
+    if _tty(sys.stderr):
+        from rich.console import Console
+
+        bar = RichProgress(Console(stderr=True), disable=quiet)
+    else:
+        bar = PlainProgress(sys.stderr, disable=quiet)
+    try:
+        with bar:
+            res = batch(inputs, config, out, scheduler=scheduler, workers=workers, force=force, progress=bar.update,
+                        command=_command_line(ctx))
+    except InputError as exc:
+        _fail(str(exc))
+    except BatchInterrupted as exc:
+        _line(sys.stderr, f"smoothid: interrupted; {len(exc.result.ran)} flights finished this run are kept, "
+                          f"fleet files in {out}; rerun to do the rest")
+        raise typer.Exit(130)
+    failed, not_converged = res.failed, res.not_converged
+    if not quiet:
+        flights = res.fleet.drop_duplicates("flight")
+        for row in flights[flights["status"] == "error"].itertuples():
+            _line(sys.stderr, f"smoothid: failed: {row.flight}: {row.error}")
+        for name in not_converged:
+            _line(sys.stderr, f"smoothid: not converged: {name}")
+        departing = res.fleet.loc[res.fleet["departs"], "flight"].nunique()
+        _line(sys.stdout, f"{len(res.flights)} flights ({len(res.ran)} checked, {len(res.kept)} kept): "
+                          f"{len(res.flights) - len(failed) - len(not_converged)} ok, {len(not_converged)} not "
+                          f"converged, {len(failed)} failed, {departing} departing from the fleet; "
+                          f"{res.paths['html']} ({res.wall_s:.1f} s)")
+    if failed or not_converged:
+        raise typer.Exit(3)
+
+
 @app.command("simulate")
 def simulate_command(
     case: Case = typer.Argument(Case.vsra, help="vsra (the paper's Sec. IV manoeuvre) or north-crossing."),
     out: Path = typer.Option(Path("smoothid-sim"), "--out", "-o", metavar="DIR", help="Output folder."),
     seed: int = typer.Option(0, "--seed", metavar="N", help="Noise seed."),
+    heading: Optional[float] = typer.Option(
+        None, "--heading", metavar="DEG",
+        help="vsra: initial heading (default 300, the paper's); another heading with the same errors makes a "
+             "second manoeuvre of the same flight."),
 ):
     """Write flight.csv, config.toml and truth.json of a simulated flight test."""
     from smoothid.aircraft.simulate import north_crossing_case, vsra_case
 
-    sim = vsra_case(seed=seed) if case is Case.vsra else north_crossing_case(seed=seed)
+    if heading is not None and case is not Case.vsra:
+        _fail("--heading: only the vsra case takes an initial heading")
+    if case is Case.vsra:
+        sim = vsra_case(seed=seed) if heading is None else vsra_case(seed=seed, heading_deg=float(heading))
+    else:
+        sim = north_crossing_case(seed=seed)
     paths = sim.write(out)
     for p in paths.values():
         _line(sys.stdout, str(p))
@@ -403,20 +495,11 @@ def demo_command(
 
 
 def _enable_compilation_cache():
-    """Keep compiled kernels between runs (``$XDG_CACHE_HOME/smoothid/jax``); a second check of
-    the same kind of record then skips most of the compilation. ``SMOOTHID_NO_CACHE=1`` opts out."""
-    import os
+    """The persistent JAX compilation cache (:func:`smoothid.engine.cache.enable_compilation_cache`,
+    the one definition shared with the batch workers)."""
+    from smoothid.engine.cache import enable_compilation_cache
 
-    if os.environ.get("SMOOTHID_NO_CACHE"):
-        return
-    import jax
-
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    try:
-        jax.config.update("jax_compilation_cache_dir", os.path.join(base, "smoothid", "jax"))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    except Exception:  # pragma: no cover - an old JAX without the option: run uncached
-        pass
+    enable_compilation_cache()
 
 
 class _Terminated(KeyboardInterrupt):

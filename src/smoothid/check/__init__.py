@@ -15,10 +15,12 @@ import types
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from smoothid.engine.discretize import Discretization
 from smoothid.engine.identify import IdentifyOptions
+from smoothid.engine.joint import shared_name
 from smoothid.engine.status import Status
 from smoothid.errors import InputError
 from smoothid.io import Config, load_config, read_record
@@ -31,8 +33,10 @@ from .noise import NoiseLevel, estimate_noise_sigma
 from .problem import PRESET_DELAY_GROUPS, CheckProblem, build_problem
 from .faults import input_faults, with_inputs
 from .memory import guard_memory
-from .result import CheckResult
+from .result import CheckResult, SegmentedResult
 from .run import NUMERICAL_ERRORS, checked_result, identify_check, numerical_failure
+from .segments import (checked_solution, failed_solution, identify_check_segments, per_segment_parameters,
+                       segment_sources)
 from .tables import initial_check_table, parameter_table, residual_table, smoothed_table
 from .verdict import channel_verdicts, diagnose, verdict_table, with_delay_lags
 
@@ -42,7 +46,7 @@ DELAY_SIGNIFICANCE = 3.0
 WHAT_IF_ITERATIONS = 15
 WHAT_IF_DELAY_PASSES = 3
 
-__all__ = ["CheckOptions", "CheckProblem", "CheckResult", "NoiseLevel", "check", "build_problem",
+__all__ = ["CheckOptions", "CheckProblem", "CheckResult", "NoiseLevel", "SegmentedResult", "check", "build_problem",
            "estimate_noise_sigma"]
 
 
@@ -140,12 +144,15 @@ def check(
     allow_truncated: bool = False,
     options: CheckOptions = CheckOptions(),
     progress=None,
-) -> CheckResult:
+) -> CheckResult | SegmentedResult:
     """Check a flight record for kinematic consistency and identify its sensor errors.
 
     Args:
         source: a file path (CSV, Parquet, MAT, ULog, DataFlash) or a pandas DataFrame laid
-            out like the CSV (column ``time`` and canonical channels, SI).
+            out like the CSV (column ``time`` and canonical channels, SI); or a list of them,
+            several manoeuvres flown with the same sensors, identified together with shared
+            sensor errors (a :class:`SegmentedResult`); or None when the configuration lists
+            ``[[segments]]`` (then always a :class:`SegmentedResult`, even for one).
         config: a :class:`~smoothid.io.Config`, a path to a TOML file, or None (defaults).
         estimate: override of ``[estimate] parameters``: ``"p.bias,phi.scale"`` or a list.
         format, t_from, t_to: passed to :func:`smoothid.io.read_record`.
@@ -163,26 +170,44 @@ def check(
     if not isinstance(config, Config):
         config = load_config(config)
     config = config.merge_estimate(estimate)
+    sources = segment_sources(source, config, t_from, t_to)
+    if len(sources) > 1 or config.segments:
+        return _check_segments(sources, config, format, method, allow_truncated, options, progress)
     record = read_record(source, config, format=format, t_from=t_from, t_to=t_to, allow_truncated=allow_truncated)
     check_record(record, config)  # the input contract: gaps, units (docs/reliability.md)
     problem = build_problem(record, config)
-    n, k = problem.model.n, len(problem.estimate)
-    guard_memory(str(record.source), problem.data.N, _STATES.get(method, lambda n, k: n)(n, k), len(problem.outputs),
-                 k, float(record.time[-1] - record.time[0]), limit=options.memory_limit)
-    opts = options.identify
+    _guard_memory([record], [problem], method, options, str(record.source))
     try:
-        problem, res, relaxations = identify_check(problem, method, opts, options.relax_noise, progress)
+        problem, res, relaxations = identify_check(problem, method, options.identify, options.relax_noise, progress)
     except InputError:  # an InputError is a ValueError: bad input stays exit 2
         raise
     except NUMERICAL_ERRORS as exc:  # exit 3 with the report, never a traceback
         res, relaxations = numerical_failure(problem, f"{type(exc).__name__}: {exc}"), 0
+    return _result(record, config, problem, res, method, options, relaxations)
+
+
+def _guard_memory(records, problems, method, options, source: str) -> None:
+    """The memory guard (:mod:`smoothid.check.memory`) for the samples of every segment
+    together: a check of several segments keeps each one's sweep until the shared step."""
+    n = max(_STATES.get(method, lambda n, k: n)(p.model.n, len(p.estimate)) for p in problems)
+    guard_memory(source, sum(int(p.data.N) for p in problems), n, max(len(p.outputs) for p in problems),
+                 max(len(p.estimate) for p in problems),
+                 sum(float(r.time[-1] - r.time[0]) for r in records), limit=options.memory_limit)
+
+
+def _result(record, config, problem, res, method, options, relaxations, explain_delays=True, label=None
+            ) -> CheckResult:
+    """The tables, verdict and warnings of one identified record (or segment): the output
+    channels' verdict and one row per input with its faults (:mod:`smoothid.check.faults`)."""
+    opts = options.identify
     res = checked_result(res)
     residual_stats = residual_table(problem, res)
     verdicts = channel_verdicts(problem.record.channels, problem.outputs, res.residuals)
     if res.status is not Status.NUMERICAL_FAILURE:  # no trajectory to diagnose or refit from
         verdicts = diagnose(verdicts, time=problem.record.time, outputs=problem.outputs, residuals=res.residuals,
                             model_outputs=res.outputs, heading=res.states[:, 2], estimated=set(res.names))
-        verdicts = _delays_explain(record, config, problem, verdicts, method, options)
+        if explain_delays:
+            verdicts = _delays_explain(record, config, problem, verdicts, method, options)
     consistency = with_inputs(verdict_table(verdicts), problem, res, input_faults(problem, res))
     return CheckResult(
         problem=problem,
@@ -197,6 +222,61 @@ def check(
         method=method,
         relaxations=relaxations,
     )
+
+
+def _check_segments(sources, config, format, method, allow_truncated, options, progress):  # noqa: A002
+    """A check of several segments that share their sensor errors (:mod:`smoothid.check.segments`)."""
+    if method != "smoothing" or options.identify.strategy != "joint":
+        raise InputError(f"--method {method}: several segments are identified by the paper's method with the joint "
+                         "strategy only (--method smoothing); check the records one by one to compare methods")
+    labels = [s.label for s in sources]
+    if len(set(labels)) < len(labels):
+        labels = [s.named(2) for s in sources]
+    labels = [lab if labels.count(lab) == 1 else f"{lab} ({i})" for i, lab in enumerate(labels, 1)]
+    records, problems = [], []
+    for s in sources:  # every segment meets the input contract of a single record
+        rec = read_record(s.source, config, format=format, t_from=s.t_from, t_to=s.t_to,
+                          allow_truncated=allow_truncated)
+        check_record(rec, config)
+        records.append(rec)
+        problems.append(build_problem(rec, config))
+    _guard_memory(records, problems, method, options,
+                  str(records[0].source) if len(records) == 1 else f"{len(records)} segments ({', '.join(labels)})")
+    per_segment = per_segment_parameters(config)
+    try:
+        problems, sol, relaxations = identify_check_segments(problems, per_segment, options.identify,
+                                                             options.relax_noise, progress)
+    except InputError:  # an InputError is a ValueError: bad input stays exit 2
+        raise
+    except NUMERICAL_ERRORS as exc:  # exit 3 with the report, never a traceback
+        sol, relaxations = failed_solution(problems, per_segment, f"{type(exc).__name__}: {exc}"), 0
+    sol = checked_solution(sol)
+    segs = tuple(_result(rec, config, p, r, method, options, relaxations, explain_delays=False)
+                 for rec, p, r in zip(records, problems, sol.segments))
+    rows, seen = [], set()
+    for i, seg in enumerate(segs):
+        for row in seg.parameters.itertuples(index=False):
+            key = shared_name(row.name, i, per_segment, len(segs))
+            if key in seen:
+                continue
+            seen.add(key)
+            rows.append({**row._asdict(), "name": key, "segment": i + 1 if key != row.name else 0})
+    table = pd.DataFrame(rows)
+    table.index = pd.Index(table["name"].tolist())
+    info = np.asarray(sol.information)
+    diag = np.stack([np.diag(m) for m in info], axis=1) if len(info) else np.zeros((0, 0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = diag / diag.sum(axis=1, keepdims=True)
+    information = pd.DataFrame(share, index=list(sol.names), columns=labels).loc[table.index]
+    warnings = []
+    for label, seg in zip(labels, segs):
+        warnings += [f"{label}: {w}" for w in seg.warnings if not any(w in x for x in warnings)]
+    shared_warnings = [w for w in sol.statistics.warnings]
+    warnings = shared_warnings + [w for w in warnings if not any(sw in w for sw in shared_warnings)]
+    corr = pd.DataFrame(sol.statistics.correlation, index=list(sol.names), columns=list(sol.names))
+    return SegmentedResult(segments=segs, labels=tuple(labels), parameters=table, information=information,
+                           correlation=corr.loc[table.index, table.index], warnings=warnings, method=method,
+                           relaxations=relaxations)
 
 
 class _CallableModule(types.ModuleType):

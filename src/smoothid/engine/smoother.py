@@ -38,9 +38,10 @@ import jax.numpy as jnp
 from jax import lax
 
 from .cache import KERNELS
-from .discretize import Discretization, make_discrete_map
+from .discretize import Discretization, discrete_map
 from .model import Model, wrap_angle
 from .problem import Data, Weights
+from . import compiler, soa, sweep
 
 __all__ = [
     "SmootherOptions",
@@ -100,14 +101,24 @@ class SmootherSolution:
     converged: jax.Array
 
 
-def discrete_map(model: Model, disc: Discretization):
-    """The discrete map of ``model`` under ``disc``, cached on the model (Eq. A1)."""
-    return KERNELS.get(("f_d", model, disc), lambda: make_discrete_map(model.dynamics, disc))
+def _step_map(model: Model, disc: Discretization):
+    """The discrete map for the body of a sequential scan: small products unrolled (soa.py)."""
+
+    def build():
+        S_ = jax.ShapeDtypeStruct
+        f64 = jnp.float64
+        n, c, q, p = model.n, model.c, model.q, model.p
+        return soa.per_sample(
+            discrete_map(model, disc),
+            (S_((n,), f64), S_((c,), f64), S_((c,), f64), S_((q,), f64), S_((p,), f64), S_((), f64), S_((), f64)),
+        )
+
+    return KERNELS.get(("f_d-step", model, disc), build)
 
 
 def rollout(model: Model, disc: Discretization, x0, w, theta_full, data: Data):
     """Nominal trajectory (A1, A20): ``xs (N, n)`` from ``x0 (n,)`` and ``w (N-1, q)``."""
-    f_d = discrete_map(model, disc)
+    f_d = _step_map(model, disc)
     theta = model.split(theta_full)[0]
 
     def step(x, inp):
@@ -128,7 +139,7 @@ def residuals(model: Model, xs, theta_full, data: Data):
     return jnp.where(data.mask, nu, 0.0)
 
 
-@partial(jax.jit, static_argnames=("model", "true_outputs"))
+@partial(compiler.jit, static_argnames=("model", "true_outputs"))
 def outputs_along(model: Model, xs, u, theta_full, t, true_outputs: bool = False):
     """Model outputs (N, m) along a trajectory: ``E h_m + b``, or ``h_m`` with ``true_outputs``.
 
@@ -283,9 +294,34 @@ def accessory_solve(A, G, H, nu, x0, w, weights: Weights):
 
     Returns ``dx0 (n,)``, ``w_new (N-1, q)``, ``dxs (N, n)``, ``lam (N, n)`` and the
     predicted decrease of J, ``1/2 d' H_GN d`` with ``d = (dx0, w_new - w)``.
+
+    The recursion is the one :func:`smooth` runs (:func:`smoothid.engine.sweep.downdate`), here
+    on Jacobians given for all samples: the state problem in terms of the new whitened noise,
+    with forcing ``-G w`` (docs/derivations.md).
     """
-    S, y, Kt, wt_B = _backward_information_filter(A, G, H, nu, w, weights)
-    dx0, w_new, dxs, lam = _forward_smoother(A, G, S, y, Kt, wt_B, x0, w, weights)
+    n, q = A.shape[1], G.shape[2]
+    Gt = jnp.einsum("kiq,qr->kir", G, weights.Q_sqrt)
+    C = -jnp.einsum("kiq,kq->ki", G, w)[:, :, None]
+    HR = H * weights.R_inv[None, :, None]
+    iSY = jnp.concatenate([jnp.einsum("kmi,kmj->kij", HR, H), jnp.einsum("kmi,km->ki", HR, nu)[:, :, None]], axis=2)
+    Bk = jnp.concatenate([A, Gt, C], axis=2)
+
+    def step(SY, inp):
+        SY_new, X, _, _ = sweep.downdate(SY, *inp, n, q)
+        return SY_new, (SY_new, X)
+
+    SY0, (SY_head, X) = lax.scan(step, iSY[-1], (Bk, iSY[:-1]), reverse=True)
+    SY = jnp.concatenate([SY_head, iSY[-1][None]], axis=0)
+    S, Y = SY[:, :, :n], SY[:, :, n]
+    S0, Y0 = SY0[:, :n], SY0[:, n:]
+    KA, a = X[:, :, :n], X[:, :, n]
+    dx0 = jnp.linalg.solve(S0 + weights.P0_inv, Y0[:, 0] + weights.P0_inv @ (weights.x0 - x0))  # A15
+    Phi = A - jnp.einsum("kiq,kqj->kij", Gt, KA)
+    c = C[:, :, 0] + jnp.einsum("kiq,kq->ki", Gt, a)
+    dxs = sweep.forward(Phi, c[:, :, None], dx0[:, None])[:, :, 0]  # A17
+    wt_new = a - jnp.einsum("kqj,kj->kq", KA, dxs[:-1])  # A16, whitened
+    w_new = wt_new @ weights.Q_sqrt  # back from whitened noise (Q^1/2 symmetric)
+    lam = jnp.einsum("kij,kj->ki", S, dxs) - Y  # A18
     dw = w_new - w
     Hdx = jnp.einsum("kmi,ki->km", H, dxs)
     predicted = 0.5 * (
@@ -296,7 +332,37 @@ def accessory_solve(A, G, H, nu, x0, w, weights: Weights):
     return dx0, w_new, dxs, lam, predicted
 
 
-@partial(jax.jit, static_argnames=("model", "disc", "options"))
+def _sweep_step(model: Model, disc: Discretization, theta_full, data: Data, weights: Weights, x0, xs, w):
+    """Linearise along ``xs`` and solve the accessory problem (A8) in one fused sweep.
+
+    The same solution as ``accessory_solve(*linearize(...), ...)``, computed block by block
+    (:mod:`smoothid.engine.sweep`) without holding any Jacobian for all samples. Returns
+    ``dx0``, ``w_new``, ``lam`` and the predicted decrease.
+    """
+    N = xs.shape[0]
+    blocks = sweep.make_blocks(xs, w, data)
+    S0, Y0, _, _, st = sweep.backward(model, disc, (), True, theta_full, xs, w, data, weights, blocks=blocks)
+    dX0 = sweep.initial_correction(S0, Y0, weights.P0_inv, (weights.x0 - x0)[:, None])  # A15
+    out_jvp = sweep.output_jvp(model)
+
+    def post(blk, stb, dX, acc):
+        dx = dX[:, :, 0]
+        wt_new = stb["a"][:, :, 0] - jnp.einsum("bqj,bj->bq", stb["KA"], dx)  # A16, whitened
+        lam = sweep.symmetric_matvec(stb["S"], dx) - stb["Y"][:, :, 0]  # A18
+        (Hdx,) = out_jvp(blk["x"], dx.T, blk["u0"], blk["t"], theta_full)
+        Hdx = jnp.where(blk["mask"], Hdx, 0.0)
+        return (wt_new, lam), acc + jnp.sum(Hdx * Hdx * weights.R_inv[:, None])
+
+    (wt_new, lam), hdx2 = sweep.forward_blocks(st, blocks, dX0, post, jnp.zeros((), xs.dtype))
+    w_new = sweep.unblock(wt_new, N - 1) @ weights.Q_sqrt  # back from whitened noise
+    lam = sweep.unblock(lam, N)
+    dw = w_new - w
+    dx0 = dX0[:, 0]
+    predicted = 0.5 * (dx0 @ weights.P0_inv @ dx0 + jnp.sum((dw @ weights.Q_pinv) * dw) + hdx2)
+    return dx0, w_new, lam, predicted
+
+
+@partial(compiler.jit, static_argnames=("model", "disc", "options"))
 def smooth(
     model: Model,
     disc: Discretization,
@@ -318,20 +384,18 @@ def smooth(
 
     def evaluate(x0, w):
         xs = rollout(model, disc, x0, w, theta_full, data)
-        nu = residuals(model, xs, theta_full, data)
-        J = smoothing_cost(x0, w, nu, weights)
+        J = smoothing_cost(x0, w, residuals(model, xs, theta_full, data), weights)
         J = jnp.where(jnp.isfinite(J), J, jnp.inf)
-        return xs, nu, J
+        return xs, J
 
     tol_r = jnp.where(rtol < 0, options.rtol, rtol)
-    xs0, nu0, J0 = evaluate(x0_start, w_start)
+    xs0, J0 = evaluate(x0_start, w_start)
     n = x0_start.shape[0]
     init = dict(
         it=jnp.array(0),
         x0=x0_start,
         w=w_start,
         xs=xs0,
-        nu=nu0,
         J=J0,
         lam=jnp.zeros((data.N, n)),
         pred=jnp.array(jnp.inf),
@@ -343,8 +407,7 @@ def smooth(
         return jnp.logical_and(~c["done"], c["it"] < options.max_iterations)
 
     def body(c):
-        A, G, H = linearize(model, disc, c["xs"], c["w"], theta_full, data)
-        dx0, w_new, _, lam, pred = accessory_solve(A, G, H, c["nu"], c["x0"], c["w"], weights)
+        dx0, w_new, lam, pred = _sweep_step(model, disc, theta_full, data, weights, c["x0"], c["xs"], c["w"])
         small = pred <= tol_r * c["J"] + options.atol
         dw = w_new - c["w"]
 
@@ -357,21 +420,20 @@ def smooth(
 
         def ls_body(s):
             alpha, j, _, _, _ = s
-            xs_t, nu_t, J_t = trial(alpha)
+            xs_t, J_t = trial(alpha)
             # Armijo on the Gauss-Newton model J - pred (2 alpha - alpha^2)
             ok = J_t <= c["J"] - 1e-4 * pred * (2 * alpha - alpha**2)
-            return (jnp.where(ok, alpha, 0.5 * alpha), j + 1, xs_t, nu_t, ok)
+            return (jnp.where(ok, alpha, 0.5 * alpha), j + 1, xs_t, J_t, ok)
 
         def search(_):
-            s0 = (jnp.array(1.0), jnp.array(0), c["xs"], c["nu"], jnp.array(False))
-            alpha, _, xs_t, nu_t, accepted = lax.while_loop(ls_cond, ls_body, s0)
-            J_t = smoothing_cost(c["x0"] + alpha * dx0, c["w"] + alpha * dw, nu_t, weights)
-            return alpha, xs_t, nu_t, J_t, accepted
+            s0 = (jnp.array(1.0), jnp.array(0), c["xs"], c["J"], jnp.array(False))
+            alpha, _, xs_t, J_t, accepted = lax.while_loop(ls_cond, ls_body, s0)
+            return alpha, xs_t, J_t, accepted
 
         def skip(_):
-            return jnp.array(0.0), c["xs"], c["nu"], c["J"], jnp.array(False)
+            return jnp.array(0.0), c["xs"], c["J"], jnp.array(False)
 
-        alpha, xs_t, nu_t, J_t, accepted = lax.cond(small, skip, search, None)
+        alpha, xs_t, J_t, accepted = lax.cond(small, skip, search, None)
         take = jnp.logical_and(~small, accepted)
         # A failed line search means J cannot be lowered any more in double precision.
         done = jnp.logical_or(small, ~accepted)
@@ -380,7 +442,6 @@ def smooth(
             x0=jnp.where(take, c["x0"] + alpha * dx0, c["x0"]),
             w=jnp.where(take, c["w"] + alpha * dw, c["w"]),
             xs=jnp.where(take, xs_t, c["xs"]),
-            nu=jnp.where(take, nu_t, c["nu"]),
             J=jnp.where(take, J_t, c["J"]),
             lam=lam,
             pred=pred,
@@ -393,7 +454,7 @@ def smooth(
         x0=out["x0"],
         w=out["w"],
         xs=out["xs"],
-        nu=out["nu"],
+        nu=residuals(model, out["xs"], theta_full, data),
         lam=out["lam"],
         J=out["J"],
         predicted_decrease=out["pred"],

@@ -174,6 +174,7 @@ def assemble(
     t_to: float | None,
     notes: list[str],
     onboard_biases: pd.DataFrame | None = None,
+    meta: dict[str, str] | None = None,
     preset: str | None = None,
 ) -> FlightRecord:
     """IMU grid + placed streams -> FlightRecord (automatic airborne segment allowed)."""
@@ -202,5 +203,6 @@ def assemble(
         notes=notes,
         row_label=lambda i: f"IMU sample {i + 1}",
         units={c: "log preset" for c in ("time", *data)},
+        meta=meta,
         preset=preset,
     )

@@ -11,8 +11,10 @@ when it cannot be what it claims to be (docs/reliability.md lists every check, m
 * **gaps** (:func:`find_gaps`, :func:`check_gaps`): a step of the IMU time base above
   ``[segment] max_gap`` times its median interval. The model would integrate the rates
   straight across it (measured: a step of 10 intervals, 0.5 s, in the VSRA roll-in moves the
-  estimates by 25 standard errors), so the record is refused, naming the gap. The
-  several-manoeuvre problem (issue 11) will split at the gaps :func:`find_gaps` returns.
+  estimates by 25 standard errors), so the record is refused, naming the gap and the split
+  around it: two ``[[segments]]`` entries (the several-manoeuvre problem of issue 11, one set
+  of sensor errors for both sides) or ``--from/--to``. A check of several segments applies
+  this to each segment.
 * **angles** (:func:`check_angles`): a sample beyond its channel's span (the catalogue: pi
   for roll, pi/2 for pitch and elevation, one turn for a heading) is not in radians; most
   likely degrees (or centidegrees).
@@ -33,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -111,11 +114,16 @@ def check_gaps(record: FlightRecord, config: Config) -> None:
         return
     g = max(gaps, key=lambda x: x.ratio)
     med = _median_step(record)
-    more = f" (the largest of {len(gaps)} gaps)" if len(gaps) > 1 else ""
+    more = f" (the largest of {len(gaps)} gaps; split at each)" if len(gaps) > 1 else ""
+    src = str(record.source)
+    name = Path(src).name if not src.startswith("<") else "FLIGHT"
+    a, b = _fmt_t(g.t_before), _fmt_t(g.t_after)
     raise InputError(
-        f"{record.source}: gap in the IMU time base: t = {_fmt_t(g.t_before)} s to {_fmt_t(g.t_after)} s, "
-        f"{g.ratio:.0f} times the median interval of {med * 1e3:.3g} ms{more}; the model would integrate the "
-        f"rates across it: split the flight with --from/--to (or raise [segment] max_gap, now {max_gap:g})"
+        f"{src}: gap in the IMU time base of {g.duration:.3g} s at {a} s (t = {a} s to {b} s, "
+        f"{g.ratio:.0f} times the median interval of {med * 1e3:.3g} ms){more}; the model would integrate the "
+        f"rates across it: split the record around it with two [[segments]] entries in the configuration "
+        f'(file = "{name}", to = {a}; file = "{name}", from = {b}: one set of sensor errors for both), '
+        f"or check one side with --from/--to (or raise [segment] max_gap, now {max_gap:g})"
     )
 
 

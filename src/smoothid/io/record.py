@@ -84,6 +84,9 @@ class FlightRecord:
             ``[unit]`` or ``[channels] unit``), None when it stated none (bare SI). The
             plausibility checks (:mod:`smoothid.io.plausibility`) only guess a unit for a
             column whose unit was not stated. Logs state every unit (their preset).
+        meta: what the log says about the flight itself, each key only where it says it:
+            ``airframe``, ``hardware``, ``firmware``, ``start_time`` (ISO 8601 UTC); see
+            :mod:`smoothid.io._meta`. Empty for CSV, Parquet and MAT files.
         preset: the autopilot preset that read the log (``"px4-ulog"``, ``"px4-sdlog2"``,
             ``"ardupilot"``), None for tables; a preset also sets check defaults (wind, delays).
     """
@@ -97,6 +100,7 @@ class FlightRecord:
     columns: dict[str, str] = field(default_factory=dict)
     units: dict[str, str | None] = field(default_factory=dict)
     noun: str = "column"
+    meta: dict[str, str] = field(default_factory=dict)
     preset: str | None = None
 
     def label(self, name: str) -> str:
@@ -170,6 +174,7 @@ def finish(
     columns: Mapping[str, str] | None = None,
     units: Mapping[str, str | None] | None = None,
     noun: str = "column",
+    meta: Mapping[str, str] | None = None,
     preset: str | None = None,
 ) -> FlightRecord:
     """Select the segment, validate and build the record.
@@ -306,4 +311,4 @@ def finish(
         elif len(biases) < len(onboard_biases):
             notes.append(f"onboard biases: {len(biases)} of {len(onboard_biases)} estimates fall in the segment")
     return FlightRecord(source=source, time=t, channels=frame, counts=counts, onboard_biases=biases, notes=notes,
-                        columns=columns, units=dict(units or {}), noun=noun, preset=preset)
+                        columns=columns, units=dict(units or {}), noun=noun, meta=dict(meta or {}), preset=preset)

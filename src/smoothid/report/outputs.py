@@ -16,7 +16,7 @@ between them left a new ``parameters.json`` beside an older run's ``report.html`
   and that the other files are from an earlier run), so nothing stale looks current.
 
 ``--out`` belongs to smoothid: the swap replaces the folder, so a folder holding anything but
-these four files is refused rather than emptied.
+these four files (and a fleet batch's ``error.json``) is refused rather than emptied.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ from smoothid.files import atomic_write_text
 __all__ = [
     "OutputDirError",
     "OUTPUT_FILES",
+    "OWN_FILES",
     "STATUS_FILE",
     "check_output_dir",
     "write_outputs",
@@ -49,6 +50,9 @@ __all__ = [
 STATUS_FILE = "status.json"
 #: Everything smoothid writes into ``--out``; nothing else may be there.
 OUTPUT_FILES = ("parameters.json", "smoothed.csv", "report.html", STATUS_FILE)
+#: What else smoothid writes into an output folder: a failed flight's ``error.json`` of a
+#: fleet batch (:mod:`smoothid.batch.store`); the swap of a new set removes it with the old set.
+OWN_FILES = OUTPUT_FILES + ("error.json",)
 #: Free space asked for beyond the estimate of the outputs (the report's figures), bytes.
 REPORT_BYTES = 16 * 2**20
 _RENAME_EXCHANGE = 2
@@ -122,7 +126,7 @@ def check_output_dir(out, inputs=(), need_bytes: int | None = None) -> Path:
     if p.exists() or p.is_symlink():
         if not p.is_dir():
             raise OutputDirError(f"--out {shown}: is a file, not a folder; give a folder for the outputs")
-        foreign = sorted(e.name for e in p.iterdir() if e.name not in OUTPUT_FILES)
+        foreign = sorted(e.name for e in p.iterdir() if e.name not in OWN_FILES)
         if foreign:
             listed = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
             raise OutputDirError(
@@ -250,7 +254,8 @@ def _status_of(result) -> tuple[str, int]:
 
 
 def write_outputs(result, out_dir, report: bool = True) -> dict[str, Path]:
-    """Write the outputs of a :class:`~smoothid.check.CheckResult` into ``out_dir`` as one set.
+    """Write the outputs of a :class:`~smoothid.check.CheckResult` (or a
+    :class:`~smoothid.check.SegmentedResult`) into ``out_dir`` as one set.
 
     Returns the paths by key (``parameters``, ``smoothed``, ``report``, ``status``). Raises
     OutputDirError for an unusable folder and OSError when the disk refuses; either way the folder
@@ -269,6 +274,11 @@ def write_outputs(result, out_dir, report: bool = True) -> dict[str, Path]:
         "source": str(result.record.source), "files": [n for n in texts if n != STATUS_FILE] + [STATUS_FILE],
         "run": uuid.uuid4().hex,
     })
+    if getattr(result, "segments", None) is not None:  # a SegmentedResult: every segment's record
+        status = json.loads(texts[STATUS_FILE])
+        status["sources"] = [str(seg.record.source) for seg in result.segments]
+        status["source"] = ", ".join(dict.fromkeys(status["sources"]))
+        texts[STATUS_FILE] = _json(status)
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
     try:
@@ -293,7 +303,7 @@ def write_status(out_dir, state: str, message: str, exit_code: int, source: str 
     Best effort: returns None when even that cannot be written (a full disk, a bad folder)."""
     try:
         out = Path(os.path.abspath(os.path.expanduser(str(out_dir))))
-        if out.exists() and (not out.is_dir() or any(e.name not in OUTPUT_FILES for e in out.iterdir())):
+        if out.exists() and (not out.is_dir() or any(e.name not in OWN_FILES for e in out.iterdir())):
             return None  # not ours: never write into it
         earlier = None
         old = out / STATUS_FILE
