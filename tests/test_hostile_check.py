@@ -336,3 +336,24 @@ def test_segments_judge_each_ones_inputs_and_flag_the_unidentifiable(static_resu
     banner = html[html.index('<div class="banner'):]
     assert "Inputs with faults: q (segment 2)" in banner[: banner.index("</div>")]
     assert "<h3>Input faults</h3>" in html
+
+
+def test_a_batch_flight_that_failed_before_gets_its_new_set(static_result, tmp_path):
+    """A fleet batch flight's folder holds the error.json of an earlier failure: the new set is
+    swapped in over it (error.json goes with the old set), and a user's file is still refused."""
+    from smoothid.batch.store import stored_state, write_flight, write_flight_error
+    from smoothid.report.outputs import OutputDirError, check_output_dir
+
+    folder = tmp_path / "fleet" / "f1"
+    folder.mkdir(parents=True)
+    write_flight_error(folder, "f1.csv: empty file", "f1.csv")
+    write_flight(static_result, folder)
+    assert sorted(p.name for p in folder.iterdir()) == ["parameters.json", "report.html", "smoothed.csv",
+                                                         "status.json"]
+    src = tmp_path / "f1.csv"
+    src.write_text("older than the outputs\n")
+    os.utime(src, ns=(1, 1))
+    assert stored_state(folder, src).state == "done"
+    (folder / "notes.txt").write_text("mine")
+    with pytest.raises(OutputDirError, match="notes.txt"):
+        check_output_dir(folder)

@@ -121,9 +121,9 @@ def check_gaps(record: FlightRecord, config: Config) -> None:
     raise InputError(
         f"{src}: gap in the IMU time base of {g.duration:.3g} s at {a} s (t = {a} s to {b} s, "
         f"{g.ratio:.0f} times the median interval of {med * 1e3:.3g} ms){more}; the model would integrate the "
-        f"rates across it: split the record around it with two [[segments]] entries in the configuration "
-        f'(file = "{name}", to = {a}; file = "{name}", from = {b}: one set of sensor errors for both), '
-        f"or check one side with --from/--to (or raise [segment] max_gap, now {max_gap:g})"
+        f"rates across it: split the record around it with [[segments]] entries in the configuration "
+        f'(file = "{name}" with to = {a}, and again with from = {b}), or use --from/--to '
+        f"(or raise [segment] max_gap, now {max_gap:g})"
     )
 
 
