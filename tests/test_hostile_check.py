@@ -357,3 +357,20 @@ def test_a_batch_flight_that_failed_before_gets_its_new_set(static_result, tmp_p
     (folder / "notes.txt").write_text("mine")
     with pytest.raises(OutputDirError, match="notes.txt"):
         check_output_dir(folder)
+
+
+def test_out_may_not_hold_a_segments_record(tmp_path):
+    """--out is checked against every record of a check in segments, [[segments]] files too
+    (relative to the configuration), before anything is read."""
+    out = tmp_path / "out"
+    out.mkdir()
+    _static().to_csv(out / "smoothed.csv", index=False)  # an input named like an output
+    a = tmp_path / "a.csv"
+    _static().to_csv(a, index=False)
+    cfg = tmp_path / "segments.toml"
+    cfg.write_text('[[segments]]\nfile = "a.csv"\n\n[[segments]]\nfile = "out/smoothed.csv"\n')
+    for args in ([str(a), str(out / "smoothed.csv")], ["--config", str(cfg)]):
+        res = runner.invoke(app, ["check", *args, "--out", str(out), "--quiet"])
+        assert res.exit_code == 2, (res.stdout, res.stderr)
+        assert "contains the input" in res.stderr and "smoothed.csv" in res.stderr, res.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["smoothed.csv"]  # not even a status.json
