@@ -518,8 +518,6 @@ def main(argv: list[str] | None = None) -> int:
     import signal
     import threading
 
-    from typer._click import exceptions as click_exceptions
-
     global _ARGV
     _ARGV = list(sys.argv[1:] if argv is None else argv)
     if threading.current_thread() is threading.main_thread():
