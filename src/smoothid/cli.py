@@ -200,12 +200,31 @@ def _main_options(
     """Flight-test data consistency checks by nonlinear smoothing identification."""
 
 
+def _input_paths(flight, config) -> list:
+    """Every file a check reads: the records given, the configuration and the records of its
+    ``[[segments]]`` (relative to it). A configuration that does not load adds none: the check
+    reports it."""
+    paths = ([] if flight is None else [flight] if isinstance(flight, str) else list(flight)) + [config]
+    if config is not None:
+        from smoothid.io import load_config
+
+        try:
+            cfg = load_config(config)
+        except InputError:
+            return paths
+        base = Path(config).parent
+        paths += [e.file if Path(e.file).is_absolute() else str(base / e.file) for e in cfg.segments]
+    return paths
+
+
 def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=False, max_iterations=None,
                allow_truncated=False, strategy=None, truth=None, command=None):
     from dataclasses import replace
 
     from smoothid.check import CheckOptions, check
+    from smoothid.report.outputs import check_output_dir
 
+    out = check_output_dir(out, inputs=_input_paths(flight, config))  # before any computation
     options = CheckOptions()
     ident = options.identify
     if max_iterations is not None:
@@ -277,7 +296,8 @@ def check_command(
     estimate: Optional[str] = typer.Option(None, "--estimate", "-e", metavar="NAMES",
                                            help="Parameters to estimate, e.g. p.bias,phi.scale "
                                                 "(see smoothid inspect FLIGHT)."),
-    out: Path = typer.Option(Path("smoothid-out"), "--out", "-o", metavar="DIR", help="Output folder."),
+    out: str = typer.Option("smoothid-out", "--out", "-o", metavar="DIR",
+                            help="Output folder (smoothid's own: replaced as a whole)."),
     fmt: Optional[FormatName] = typer.Option(None, "--format", help="Input format (default: from the file name)."),
     t_from: Optional[float] = typer.Option(None, "--from", metavar="SECONDS", help="Start of the segment, s."),
     t_to: Optional[float] = typer.Option(None, "--to", metavar="SECONDS", help="End of the segment, s."),
@@ -298,17 +318,31 @@ def check_command(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress, tables or warnings; errors only."),
 ):
     """Identify sensor errors, reconstruct the flight path, write parameters.json, smoothed.csv, report.html."""
+    from smoothid.report.outputs import OutputDirError, write_status
+
     flights = list(flights or [])
     if not flights and config is None:
         _fail("no FLIGHT given (give one or more records, or a --config whose [[segments]] lists them)")
     truth = truth or (_truth_beside(flights[0]) if flights else None)
     flight = flights[0] if len(flights) == 1 else (flights or None)
+    source = ", ".join(flights) if flights else f"the [[segments]] of {config}"
     try:
         result, paths, elapsed = _run_check(flight, config, estimate, out, fmt.value if fmt else None, t_from, t_to,
                                             method.value, quiet, max_iterations, allow_truncated,
                                             strategy.value if strategy else None, truth, _command_line(ctx))
-    except InputError as exc:
+    except OutputDirError as exc:  # nothing may be written there
         _fail(str(exc))
+    except InputError as exc:
+        write_status(out, "failed", str(exc), 2, source)
+        _fail(str(exc))
+    except OSError as exc:  # the disk refused the outputs; the folder keeps its earlier set
+        write_status(out, "failed", f"writing the outputs failed: {exc}", 2, source)
+        _fail(f"--out {out}: cannot write the outputs ({exc.strerror or exc}); the folder keeps what it held")
+    except KeyboardInterrupt as exc:
+        code = getattr(exc, "exit_code", 130)
+        write_status(out, "interrupted", f"interrupted (exit {code}) before the outputs were written", code, source)
+        _line(sys.stderr, "smoothid: interrupted; no outputs written")
+        raise typer.Exit(code)
     _finish(result, paths, elapsed, quiet)
 
 
@@ -436,13 +470,15 @@ def demo_command(
     ctx: typer.Context,
     out: Path = typer.Option(Path("smoothid-out"), "--out", "-o", metavar="DIR", help="Output folder."),
     seed: int = typer.Option(0, "--seed", metavar="N", help="Noise seed of the simulated flight."),
+    case: Optional[Path] = typer.Option(None, "--case", metavar="DIR",
+                                        help="Folder of the simulated flight (default: OUT-case)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress, tables or warnings; errors only."),
 ):
     """Simulate the paper's VSRA flight, check it, write the report with the true values beside the estimates."""
     from smoothid.aircraft.simulate import vsra_case
 
     sim = vsra_case(seed=seed)
-    case_dir = Path(out) / "case"
+    case_dir = case if case is not None else Path(f"{out}-case")  # beside: --out holds only the outputs
     files = sim.write(case_dir)
     if not quiet:
         _line(sys.stderr, f"smoothid: simulated the VSRA manoeuvre of Sec. IV into {case_dir}")
@@ -466,12 +502,26 @@ def _enable_compilation_cache():
     enable_compilation_cache()
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C so that the outputs stay one set (exit 143)."""
+
+    exit_code = 143
+
+
+def _on_sigterm(signum, frame):  # pragma: no cover - measured by hand, docs/reliability.md
+    raise _Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Console-script entry point. Usage errors are one line too, with where to find help."""
-    from typer._click import exceptions as click_exceptions
+    """Console-script entry point. Usage errors are one line too, with where to find help.
+    SIGTERM is handled like Ctrl-C, so that the outputs stay one set (exit 143)."""
+    import signal
+    import threading
 
     global _ARGV
     _ARGV = list(sys.argv[1:] if argv is None else argv)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
     _enable_compilation_cache()
     try:
         return _main(_ARGV)

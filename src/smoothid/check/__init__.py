@@ -21,17 +21,22 @@ import pandas as pd
 from smoothid.engine.discretize import Discretization
 from smoothid.engine.identify import IdentifyOptions
 from smoothid.engine.joint import shared_name
+from smoothid.engine.status import Status
 from smoothid.errors import InputError
 from smoothid.io import Config, load_config, read_record
 from smoothid.io.config import DelaysSection, EstimateSection
+from smoothid.io.plausibility import check_record
 from smoothid.io.record import caveats
 from smoothid.methods import METHODS
 
 from .noise import NoiseLevel, estimate_noise_sigma
 from .problem import PRESET_DELAY_GROUPS, CheckProblem, build_problem
+from .faults import input_faults, with_inputs
+from .memory import guard_memory
 from .result import CheckResult, SegmentedResult
-from .segments import identify_check_segments, per_segment_parameters, segment_sources
-from .run import identify_check
+from .run import NUMERICAL_ERRORS, checked_result, identify_check, numerical_failure
+from .segments import (checked_solution, failed_solution, identify_check_segments, per_segment_parameters,
+                       segment_sources)
 from .tables import initial_check_table, parameter_table, residual_table, smoothed_table
 from .verdict import channel_verdicts, diagnose, verdict_table, with_delay_lags
 
@@ -52,10 +57,17 @@ class CheckOptions:
     Attributes:
         identify: engine options (discretisation, stopping rules, uncertainty).
         relax_noise: replace estimated output noise levels by residual RMS and re-identify once.
+        memory_limit: bytes the check may use; None: the memory available (the memory guard,
+            :mod:`smoothid.check.memory`).
     """
 
     identify: IdentifyOptions = IdentifyOptions(discretization=Discretization(substeps=1, input_hold="linear"))
     relax_noise: bool = True
+    memory_limit: float | None = None
+
+
+#: State dimension a method solves, from the model's n and the number of estimated errors k.
+_STATES = {"augmented": lambda n, k: n + k, "smack": lambda n, k: 18 + k}
 
 
 def _warnings(problem: CheckProblem, res, residual_stats: pd.DataFrame, consistency: pd.DataFrame) -> list[str]:
@@ -63,6 +75,10 @@ def _warnings(problem: CheckProblem, res, residual_stats: pd.DataFrame, consiste
     if not res.converged:
         warnings.insert(0, f"the identification did not converge: {res.message}")
     for row in consistency.itertuples():
+        if getattr(row, "role", "output") == "input":
+            if row.cause == "input fault":
+                warnings.append(f"input {row.channel} has faults: {row.detail}")
+            continue
         if not row.consistent:
             warnings.append(f"{row.channel} is inconsistent with the kinematics: {row.detail}")
     for row in residual_stats.itertuples():
@@ -101,7 +117,7 @@ def _delays_explain(record, config: Config, problem: CheckProblem, verdicts, met
         quick = replace(options.identify, bfgs=replace(options.identify.bfgs, max_iterations=WHAT_IF_ITERATIONS))
         p2, res, _ = identify_check(build_problem(record, what_if), method, quick, relax_noise=False,
                                     delay_passes=WHAT_IF_DELAY_PASSES)
-    except InputError:
+    except (InputError, *NUMERICAL_ERRORS):  # a diagnostic that cannot run changes no verdict
         return verdicts
     if not res.converged:  # the delays do not make sense of the record: no verdict from them
         return verdicts
@@ -158,22 +174,41 @@ def check(
     if len(sources) > 1 or config.segments:
         return _check_segments(sources, config, format, method, allow_truncated, options, progress)
     record = read_record(source, config, format=format, t_from=t_from, t_to=t_to, allow_truncated=allow_truncated)
+    check_record(record, config)  # the input contract: gaps, units (docs/reliability.md)
     problem = build_problem(record, config)
-    problem, res, relaxations = identify_check(problem, method, options.identify, options.relax_noise, progress)
+    _guard_memory([record], [problem], method, options, str(record.source))
+    try:
+        problem, res, relaxations = identify_check(problem, method, options.identify, options.relax_noise, progress)
+    except InputError:  # an InputError is a ValueError: bad input stays exit 2
+        raise
+    except NUMERICAL_ERRORS as exc:  # exit 3 with the report, never a traceback
+        res, relaxations = numerical_failure(problem, f"{type(exc).__name__}: {exc}"), 0
     return _result(record, config, problem, res, method, options, relaxations)
+
+
+def _guard_memory(records, problems, method, options, source: str) -> None:
+    """The memory guard (:mod:`smoothid.check.memory`) for the samples of every segment
+    together: a check of several segments keeps each one's sweep until the shared step."""
+    n = max(_STATES.get(method, lambda n, k: n)(p.model.n, len(p.estimate)) for p in problems)
+    guard_memory(source, sum(int(p.data.N) for p in problems), n, max(len(p.outputs) for p in problems),
+                 max(len(p.estimate) for p in problems),
+                 sum(float(r.time[-1] - r.time[0]) for r in records), limit=options.memory_limit)
 
 
 def _result(record, config, problem, res, method, options, relaxations, explain_delays=True, label=None
             ) -> CheckResult:
-    """The tables, verdict and warnings of one identified record (or segment)."""
+    """The tables, verdict and warnings of one identified record (or segment): the output
+    channels' verdict and one row per input with its faults (:mod:`smoothid.check.faults`)."""
     opts = options.identify
+    res = checked_result(res)
     residual_stats = residual_table(problem, res)
     verdicts = channel_verdicts(problem.record.channels, problem.outputs, res.residuals)
-    verdicts = diagnose(verdicts, time=problem.record.time, outputs=problem.outputs, residuals=res.residuals,
-                        model_outputs=res.outputs, heading=res.states[:, 2], estimated=set(res.names))
-    if explain_delays:
-        verdicts = _delays_explain(record, config, problem, verdicts, method, options)
-    consistency = verdict_table(verdicts)
+    if res.status is not Status.NUMERICAL_FAILURE:  # no trajectory to diagnose or refit from
+        verdicts = diagnose(verdicts, time=problem.record.time, outputs=problem.outputs, residuals=res.residuals,
+                            model_outputs=res.outputs, heading=res.states[:, 2], estimated=set(res.names))
+        if explain_delays:
+            verdicts = _delays_explain(record, config, problem, verdicts, method, options)
+    consistency = with_inputs(verdict_table(verdicts), problem, res, input_faults(problem, res))
     return CheckResult(
         problem=problem,
         engine=res,
@@ -199,14 +234,23 @@ def _check_segments(sources, config, format, method, allow_truncated, options, p
         labels = [s.named(2) for s in sources]
     labels = [lab if labels.count(lab) == 1 else f"{lab} ({i})" for i, lab in enumerate(labels, 1)]
     records, problems = [], []
-    for s in sources:
+    for s in sources:  # every segment meets the input contract of a single record
         rec = read_record(s.source, config, format=format, t_from=s.t_from, t_to=s.t_to,
                           allow_truncated=allow_truncated)
+        check_record(rec, config)
         records.append(rec)
         problems.append(build_problem(rec, config))
+    _guard_memory(records, problems, method, options,
+                  str(records[0].source) if len(records) == 1 else f"{len(records)} segments ({', '.join(labels)})")
     per_segment = per_segment_parameters(config)
-    problems, sol, relaxations = identify_check_segments(problems, per_segment, options.identify,
-                                                         options.relax_noise, progress)
+    try:
+        problems, sol, relaxations = identify_check_segments(problems, per_segment, options.identify,
+                                                             options.relax_noise, progress)
+    except InputError:  # an InputError is a ValueError: bad input stays exit 2
+        raise
+    except NUMERICAL_ERRORS as exc:  # exit 3 with the report, never a traceback
+        sol, relaxations = failed_solution(problems, per_segment, f"{type(exc).__name__}: {exc}"), 0
+    sol = checked_solution(sol)
     segs = tuple(_result(rec, config, p, r, method, options, relaxations, explain_delays=False)
                  for rec, p, r in zip(records, problems, sol.segments))
     rows, seen = [], set()

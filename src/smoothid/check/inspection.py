@@ -157,6 +157,7 @@ def inspect(source, config: Config | str | Path | None = None, *, format: str | 
         InputError: the file cannot be read (the message names the fix).
     """
     from smoothid.check.problem import build_problem, gate_record
+    from smoothid.io.plausibility import check_record
 
     if not isinstance(config, Config):
         config = load_config(config)
@@ -194,6 +195,11 @@ def inspect(source, config: Config | str | Path | None = None, *, format: str | 
         present = [c for c in ("p", "q", "r", "ax", "ay", "az") if c in gated.channels.columns] + list(outputs)
         names = [f"{c}.{k}" for c in present for k in ("scale", "bias")]
         estimated = configured
+    if problem_error is None:
+        try:  # the input contract a check applies before anything else (docs/reliability.md)
+            check_record(record, config)
+        except InputError as exc:
+            problem_error = str(exc)
     prows = []
     for name in sorted(names, key=lambda n: (catalogue.CANONICAL.index(n.rsplit(".", 1)[0])
                                              if n.rsplit(".", 1)[0] in catalogue.CANONICAL else 99, n)):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -12,10 +13,16 @@ import pandas as pd
 from smoothid.engine.result import IdentificationResult
 from smoothid.io import FlightRecord
 
+from .faults import consistency_json
 from .problem import CheckProblem
-from .verdict import verdict_json
 
 __all__ = ["CheckResult", "SegmentedResult"]
+
+
+def _finite(x) -> float | None:
+    """A float for JSON; None for NaN or inf (JSON has neither)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,7 +43,9 @@ class CheckResult:
         initial_check: the record integrated with nominal parameters (Figs. 2 and 3):
             ``time``, states, and ``integrated.<ch>`` for every output channel.
         consistency: the verdict per output channel (:mod:`smoothid.check.verdict`): residual
-            RMS, noise floor, their ratio, whiteness, consistent or not and the likely cause.
+            RMS, noise floor, their ratio, whiteness, consistent or not and the likely cause;
+            and one row per input (``role`` "input", :mod:`smoothid.check.faults`): consistent
+            unless its smoothed sensor noise shows faults, listed in ``faults``.
         warnings: everything a user must know before trusting the numbers.
         method: the identification method's name.
         relaxations: noise-relaxation passes (0 or 1).
@@ -132,17 +141,19 @@ class CheckResult:
         e = self.engine
         params = {}
         for row in self.parameters.itertuples():
+            ok = bool(getattr(row, "identifiable", True))
             params[row.name] = {
                 "value": float(row.value),
-                "stderr": float(row.stderr),
+                "stderr": _finite(row.stderr) if ok else None,
+                "identifiable": ok,
                 "unit": row.unit,
-                "display": {"value": float(row.display_value), "stderr": float(row.display_stderr),
-                            "unit": row.display_unit},
+                "display": {"value": float(row.display_value),
+                            "stderr": _finite(row.display_stderr) if ok else None, "unit": row.display_unit},
             }
         return {
             "converged": bool(e.converged),
             "status": e.status.name.lower(),
-            "cost": float(e.cost),
+            "cost": _finite(e.cost),
             "iterations": int(e.iterations),
             "parameters": params,
             "method": self.method,
@@ -152,16 +163,16 @@ class CheckResult:
             "state_dimension": int(e.state_dimension),
             "smoothings": int(e.smoothings),
             "smoother_iterations": int(e.smoother_iterations),
-            "gradient_norm": float(e.gradient_norm),
-            "cost_history": [float(c) for c in e.cost_history],
+            "gradient_norm": _finite(e.gradient_norm),
+            "cost_history": [_finite(c) for c in e.cost_history],
             "noise_relaxations": self.relaxations,
             "correlation": {
                 "names": list(self.correlation.index),
-                "matrix": self.correlation.to_numpy().tolist(),
+                "matrix": [[_finite(x) for x in row] for row in self.correlation.to_numpy()],
             },
             "noise": {k: {"sigma": v.sigma, "source": v.source} for k, v in self.problem.levels.items()},
             "samples": {k: dict(v) for k, v in self.record.counts.items()},
-            "consistency": verdict_json(self.consistency) if self.consistency is not None else {},
+            "consistency": consistency_json(self.consistency) if self.consistency is not None else {},
             "consistent": bool(self.consistency["consistent"].all()) if self.consistency is not None else None,
             "warnings": list(self.warnings),
             "timing": {"compile_s": float(e.compile_time), "run_s": float(e.run_time)},
@@ -278,11 +289,12 @@ class SegmentedResult:
         e = self.engine
         params = {}
         for row in self.parameters.itertuples():
+            ok = bool(getattr(row, "identifiable", True))
             params[row.name] = {
-                "value": float(row.value), "stderr": float(row.stderr), "unit": row.unit,
-                "segment": int(row.segment) or None,
-                "display": {"value": float(row.display_value), "stderr": float(row.display_stderr),
-                            "unit": row.display_unit},
+                "value": float(row.value), "stderr": _finite(row.stderr) if ok else None, "identifiable": ok,
+                "unit": row.unit, "segment": int(row.segment) or None,
+                "display": {"value": float(row.display_value),
+                            "stderr": _finite(row.display_stderr) if ok else None, "unit": row.display_unit},
             }
         segments = []
         for i, (label, s) in enumerate(zip(self.labels, self.segments), 1):
@@ -296,12 +308,13 @@ class SegmentedResult:
                 "information_share": {k: (None if not np.isfinite(v) else float(v)) for k, v in share.items()},
             })
         return {
-            "converged": bool(e.converged), "status": e.status.name.lower(), "cost": float(e.cost),
+            "converged": bool(e.converged), "status": e.status.name.lower(), "cost": _finite(e.cost),
             "iterations": int(e.iterations), "parameters": params, "method": self.method, "solver": e.method,
             "message": e.message, "passes": int(e.passes), "smoothings": int(e.smoothings),
-            "gradient_norm": float(e.gradient_norm), "cost_history": [float(c) for c in e.cost_history],
+            "gradient_norm": _finite(e.gradient_norm), "cost_history": [_finite(c) for c in e.cost_history],
             "noise_relaxations": self.relaxations,
-            "correlation": {"names": list(self.correlation.index), "matrix": self.correlation.to_numpy().tolist()},
+            "correlation": {"names": list(self.correlation.index),
+                            "matrix": [[_finite(x) for x in row] for row in self.correlation.to_numpy()]},
             "consistent": self.consistent, "warnings": list(self.warnings), "segments": segments,
             "timing": {"compile_s": float(e.compile_time), "run_s": float(e.run_time)},
             "truth": dict(self.truth) if self.truth is not None else None, "command": self.command,

@@ -29,15 +29,18 @@ from pathlib import Path
 import numpy as np
 
 from smoothid import channels
-from smoothid.engine.joint import JointSegment, JointSolution, identify_segments
+from smoothid.engine.joint import JointSegment, JointSolution, identify_segments, shared_name
+from smoothid.engine.result import no_statistics
+from smoothid.engine.status import Status
 from smoothid.errors import InputError
 
 from .noise import relaxed_noise
 from .problem import CheckProblem
 from .start import filtered
-from .run import MAX_DATUM_PASSES, MAX_DELAY_PASSES, _new_bases, _new_datums
+from .run import MAX_DATUM_PASSES, MAX_DELAY_PASSES, _new_bases, _new_datums, checked_result, numerical_failure
 
-__all__ = ["SegmentSource", "segment_sources", "per_segment_parameters", "identify_check_segments"]
+__all__ = ["SegmentSource", "segment_sources", "per_segment_parameters", "identify_check_segments",
+           "failed_solution", "checked_solution"]
 
 
 @dataclass(frozen=True)
@@ -172,3 +175,37 @@ def identify_check_segments(problems: Sequence[CheckProblem], per_segment, optio
             r = replace(r, outputs=p.unshift(r.outputs), residuals=p.unshift(r.residuals))
         results.append(r)
     return list(problems), replace(sol, segments=tuple(results)), relaxations
+
+
+def failed_solution(problems: Sequence[CheckProblem], per_segment, reason: str) -> JointSolution:
+    """The solution of a joint identification that broke down (an arithmetic exception,
+    :data:`smoothid.check.run.NUMERICAL_ERRORS`): every segment is
+    :func:`~smoothid.check.run.numerical_failure` (its starting parameters, no trajectory,
+    status NUMERICAL_FAILURE and the reason), no shared uncertainty, no information."""
+    names: list[str] = []
+    for i, p in enumerate(problems):
+        for n in p.estimate:
+            key = shared_name(n, i, per_segment, len(problems))
+            if key not in names:
+                names.append(key)
+    segs = tuple(numerical_failure(p, reason) for p in problems)
+    estimates = np.full(len(names), np.nan)
+    for i, (p, r) in enumerate(zip(problems, segs)):
+        for n, v in zip(p.estimate, r.estimates):
+            estimates[names.index(shared_name(n, i, per_segment, len(problems)))] = v
+    K = len(names)
+    return JointSolution(names=tuple(names), estimates=estimates, statistics=no_statistics(K),
+                         information=np.zeros((len(problems), K, K)), segments=segs)
+
+
+def checked_solution(sol: JointSolution) -> JointSolution:
+    """``sol`` with every segment marked NUMERICAL_FAILURE when the cost, the estimates or the
+    smoothed states of any one of them are not finite (:func:`~smoothid.check.run.checked_result`):
+    the segments share one cost and one set of estimates, so one broken segment breaks all."""
+    checked = [checked_result(r) for r in sol.segments]
+    bad = next((r for r in checked if r.status is Status.NUMERICAL_FAILURE), None)
+    if bad is None:
+        return sol
+    return replace(sol, segments=tuple(r if r.status is Status.NUMERICAL_FAILURE
+                                       else replace(r, status=Status.NUMERICAL_FAILURE, message=bad.message)
+                                       for r in checked))

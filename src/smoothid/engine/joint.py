@@ -47,7 +47,7 @@ from .cache import KERNELS
 from .discretize import Discretization
 from .identify import IdentifyOptions, free_indices
 from . import compiler, sweep
-from .linalg import symmetrize
+from .linalg import jacobi_solve, symmetrize
 from .model import Model
 from .problem import Data, Weights
 from .quasinewton import precision_status
@@ -233,7 +233,7 @@ def shared_name(name: str, segment: int, per_segment, count: int) -> str:
 def _restrict(stats: ParameterStatistics, rows: list[int], names, warnings) -> ParameterStatistics:
     cov = stats.covariance[np.ix_(rows, rows)]
     return ParameterStatistics(cov, stats.stderr[rows], stats.correlation[np.ix_(rows, rows)],
-                               stats.condition_number, list(warnings))
+                               stats.condition_number, list(warnings), identifiable=stats.identifiable[rows])
 
 
 def _stack(items):
@@ -399,10 +399,10 @@ def identify_segments(segments: Sequence[JointSegment], per_segment=frozenset(),
             info[i][np.ix_(rows[i], rows[i])] = np.asarray(o["M"])
             g[rows[i]] += np.asarray(o["g"])
         M = symmetrize(M + info.sum(axis=0))
-        try:
-            d_theta = -np.linalg.solve(M, g) if K else np.zeros(0)
-        except np.linalg.LinAlgError:  # an unidentifiable direction gets no step
-            d_theta = -np.linalg.pinv(M, hermitian=True) @ g
+        # A pseudo-inverse scaled to unit diagonal (EIGENVALUE_FLOOR): an unidentifiable
+        # parameter or combination (a zero or near-zero direction of M) gets no step, where a
+        # solve would give NaN or a huge step and stop every other parameter.
+        d_theta = -np.asarray(jacobi_solve(M, g)) if K else np.zeros(0)
         steps = each(lambda grp, d: grp.step(carries, d), [d_theta[rows[i]] for i in range(count)])
         pred = sum(float(st["pred_s"]) for st in steps) + 0.5 * float(g @ -d_theta)
         history.append(J)

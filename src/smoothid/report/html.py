@@ -408,27 +408,42 @@ def _other_table(result, rows) -> str:
 # First page
 
 
+def _split(v):
+    """(output rows, input rows) of a consistency table (inputs: ``role`` "input", issue 10)."""
+    if v is None or "role" not in v.columns:
+        return v, v.iloc[0:0] if v is not None else None
+    return v[v["role"] != "input"], v[v["role"] == "input"]
+
+
 def _verdict_banner(result) -> str:
     e = result.engine
-    v = getattr(result, "consistency", None)
+    v, inputs = _split(getattr(result, "consistency", None))
     if not e.converged:
         return ('<div class="banner bad"><b>NOT CONVERGED.</b> The identification stopped before its convergence '
                 f"tests were met ({_e(e.message)}): the numbers below are not final.</div>")
     if v is None or not len(v):
         return '<div class="banner bad"><b>NO VERDICT.</b> No output channel could be judged.</div>'
-    bad = [r.channel if "segment" not in v.columns else f"{r.channel} (segment {r.segment})"
-           for r in v.itertuples() if not r.consistent]
+    seg = "segment" in v.columns
+    bad = [r.channel if not seg else f"{r.channel} (segment {r.segment})" for r in v.itertuples() if not r.consistent]
+    faulty = [r.channel if not seg else f"{r.channel} (segment {r.segment})"
+              for r in inputs.itertuples() if not r.consistent]
     n = len(v)
-    if not bad:
+    tail = (f" Inputs with faults: {_e(', '.join(faulty))} (see Input faults below): the identified errors assume "
+            "healthy inputs." if faulty else "")
+    if not bad and not faulty:
         return (f'<div class="banner ok"><b>CONSISTENT.</b> All {n} output channels are explained by the kinematics '
                 "of a rigid aircraft, to within their noise, once the identified errors are removed.</div>")
+    if not bad:
+        return (f'<div class="banner bad"><b>NOT CONSISTENT.</b> All {n} output channels are explained by the '
+                f"kinematics to within their noise, but not every input is healthy.{tail}</div>")
     return (f'<div class="banner bad"><b>NOT CONSISTENT.</b> {len(bad)} of {n} output channels are not explained by '
-            f"the kinematics to within their noise: {_e(', '.join(bad))}. See the causes below.</div>")
+            f"the kinematics to within their noise: {_e(', '.join(bad))}. See the causes below.{tail}</div>")
 
 
 def _verdict(result) -> str:
-    """The consistency verdict per output channel (:mod:`smoothid.check.verdict`)."""
-    v = getattr(result, "consistency", None)
+    """The consistency verdict per output channel (:mod:`smoothid.check.verdict`); the inputs'
+    rows are the Input faults table."""
+    v, _inputs = _split(getattr(result, "consistency", None))
     if v is None or not len(v):
         return "<p>No verdict.</p>"
     rows = []
@@ -452,6 +467,29 @@ def _verdict(result) -> str:
             "(third differences), independent of the model. A channel is consistent when its residual RMS is at most "
             "1.5 times the floor and its residual passes a one-sided whiteness test (the sum of its autocorrelations over "
             "lags 1 to 20, false-alarm rate 0.1 %).</p>")
+
+
+def _input_faults(result) -> str | None:
+    """Faults found in the inputs' smoothed noise and raw samples (:mod:`smoothid.check.faults`):
+    a small table with their times, or None when there are none. Kept apart from the verdict
+    table so that a redesigned report can place it where it likes."""
+    v = getattr(result, "consistency", None)
+    if v is None or "faults" not in v.columns:
+        return None
+    rows = []
+    seg = "segment" in v.columns  # a check of several segments: each has its own inputs
+    for r in v.itertuples():
+        for f in (r.faults if isinstance(r.faults, list) else []):
+            span = f"{f['time']:.6g} to {f['end']:.6g}" if f["end"] > f["time"] else f"{f['time']:.6g}"
+            rows.append(([str(r.segment)] if seg else [])
+                        + [channel_description(r.channel), f["kind"], span, format_number(f["sigmas"], 3),
+                           "smoothed noise (w-hat)" if f["source"] == "w-hat" else "raw samples"])
+    if not rows:
+        return None
+    return (_table((["Segment"] if seg else []) + ["Input", "Kind", "Time (s)", "Size (sigma)", "Seen in"], rows,
+                   left=2 + seg)
+            + '<p class="note">Sizes in the channel\'s noise level per sample. The identified errors assume '
+            "healthy inputs: a fault here biases them; check the record around these times.</p>")
 
 
 def _parameters(result) -> str:
@@ -781,7 +819,8 @@ def render_report(result, *, title: str | None = None, dpi: int | None = None) -
     figs = _Figures(segments[0] if segments else r)
     groups = parameter_groups(r)
     first = [
-        ("verdict", "1 Verdict per output channel", _verdict_banner(r) + _verdict(r)),
+        ("verdict", "1 Verdict per output channel", _verdict_banner(r) + _verdict(r)
+         + (f"<h3>Input faults</h3>{faults}" if (faults := _input_faults(r)) else "")),
         ("parameters", "2 Identified measurement errors (Table 1)", _parameters(r)),
     ]
     n = 3

@@ -41,6 +41,8 @@ def verdict_table_rows(result) -> tuple[list[str], list[list[str]]]:
     if v is None:
         return header, rows
     for r in v.itertuples():
+        if getattr(r, "role", "output") == "input" and r.consistent:
+            continue  # a healthy input is not a verdict row; an input with faults is (issue 10)
         d = _row_decimals(r.display_noise_floor)
         cause = r.cause if isinstance(getattr(r, "cause", None), str) else ""
         verdict = "consistent" if r.consistent else "INCONSISTENT" + (f": {cause}" if cause else "")
@@ -80,10 +82,15 @@ def summary_text(result) -> str:
     """Verdict, convergence, estimates with units, datum offsets and warnings."""
     e = result.engine
     verdict = {True: "CONSISTENT", False: "NOT CONSISTENT", None: "NO VERDICT"}[result.consistent]
-    n = len(result.consistency) if result.consistency is not None else 0
-    bad = 0 if result.consistency is None else int((~result.consistency["consistent"].astype(bool)).sum())
+    v = result.consistency
+    role = v["role"] if v is not None and "role" in v.columns else None
+    outputs = v if role is None else v[role != "input"]
+    faulty = [] if role is None else list(v[(role == "input") & ~v["consistent"].astype(bool)]["channel"])
+    n = len(outputs) if outputs is not None else 0
+    bad = 0 if outputs is None else int((~outputs["consistent"].astype(bool)).sum())
     lines = [f"{verdict}: {n - bad} of {n} output channels consistent with the kinematics"
-             f"{'' if result.truth is None else ' (simulated flight, true values known)'}",
+             + (f"; inputs with faults: {', '.join(faulty)}" if faulty else "")
+             + f"{'' if result.truth is None else ' (simulated flight, true values known)'}",
              f"{'converged' if e.converged else 'NOT converged'}: {e.message}; cost {e.cost:.6g} after "
              f"{e.iterations} iterations, {e.smoothings} smoothings (compile {e.compile_time:.2f} s, "
              f"run {e.run_time:.2f} s)", ""]

@@ -1,0 +1,376 @@
+"""Hostile input (issue 10) where a check runs: one output set, unidentifiable parameters,
+numerical failures and input faults. Short records and module-scoped results."""
+
+import errno
+import json
+import math
+import os
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from smoothid.check import check
+from smoothid.cli import app
+
+runner = CliRunner()
+G = 9.80665
+
+
+def _static(n=400, dt=0.05):
+    """20 s at rest, level, heading 1 rad, attitudes only: nothing measures a velocity or a
+    position, so the accelerometer biases change no output and are not identifiable."""
+    t = np.arange(n) * dt
+    rng = np.random.default_rng(0)
+    e = rng.standard_normal((n, 3)) * 1e-3
+    return pd.DataFrame({"time": t, "p": 1e-3 * rng.standard_normal(n), "q": 1e-3 * rng.standard_normal(n),
+                         "r": 1e-3 * rng.standard_normal(n), "ax": 0.0, "ay": 0.0, "az": -G,
+                         "phi": e[:, 0], "theta": e[:, 1], "psi": 1.0 + e[:, 2]})
+
+
+ESTIMATE = "p.bias,q.bias,r.bias,ax.bias,az.bias"
+
+
+@pytest.fixture(scope="module")
+def static_result():
+    return check(_static(), estimate=ESTIMATE)
+
+
+# --- identifiability ------------------------------------------------------------------------
+
+
+def test_parameters_not_identifiable_have_no_standard_error(static_result, tmp_path):
+    res = static_result
+    p = res.parameters.set_index("name")
+    assert res.converged, res.engine.message  # the others are still identified
+    for name in ("ax.bias", "az.bias"):
+        assert not p.loc[name, "identifiable"], name
+        assert math.isnan(p.loc[name, "stderr"]) and math.isnan(p.loc[name, "display_stderr"]), name
+    for name in ("p.bias", "q.bias", "r.bias"):  # the attitudes fix the gyro biases
+        assert p.loc[name, "identifiable"] and 0 < p.loc[name, "stderr"] < 1e-3, name
+    js = res.to_json()["parameters"]
+    assert js["az.bias"]["stderr"] is None and js["az.bias"]["identifiable"] is False
+    assert js["az.bias"]["display"]["stderr"] is None
+    assert js["p.bias"]["identifiable"] is True and js["p.bias"]["stderr"] > 0
+    assert any("not identifiable" in w for w in res.warnings)
+
+
+def test_not_identifiable_is_said_in_the_tables(static_result, tmp_path):
+    from smoothid.report.html import _parameters
+
+    html = _parameters(static_result)
+    row = next(line for line in html.splitlines() if "az.bias" in line)
+    assert "not identifiable" in row and "\u00b1" not in row, row
+    assert "\u00b1" in next(line for line in html.splitlines() if "p.bias" in line)
+    text = static_result.engine.summary()
+    assert "(not identifiable)" in next(x for x in text.splitlines() if "az.bias" in x)
+
+
+def test_the_singular_direction_is_not_hidden_by_the_pseudo_inverse():
+    from smoothid.engine.uncertainty import parameter_statistics
+
+    H = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 4.0]])  # b1 and b2 enter only as b1 + b2
+    st = parameter_statistics(H, np.ones(3), ["b1", "b2", "c"])
+    assert list(st.identifiable) == [False, False, True]
+    assert np.isnan(st.stderr[:2]).all() and st.stderr[2] == pytest.approx(0.5)
+    zero = parameter_statistics(np.diag([0.0, 4.0]), np.ones(2), ["a", "c"])  # no curvature in a
+    assert list(zero.identifiable) == [False, True] and np.isnan(zero.stderr[0])
+
+
+# --- one output set -------------------------------------------------------------------------
+
+
+def _snapshot(out: Path) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(out.iterdir())}
+
+
+@pytest.fixture
+def written(static_result, tmp_path):
+    """An earlier run's set (without the report, which takes long to draw)."""
+    from smoothid.report.outputs import write_outputs
+
+    out = tmp_path / "out"
+    write_outputs(static_result, out, report=False)
+    return out
+
+
+def test_outputs_are_one_set_with_a_status(static_result, tmp_path):
+    from smoothid.report.outputs import write_outputs
+
+    out = tmp_path / "out"
+    write_outputs(static_result, out, report=True)
+    assert sorted(p.name for p in out.iterdir()) == ["parameters.json", "report.html", "smoothed.csv", "status.json"]
+    status = json.loads((out / "status.json").read_text())
+    assert status["status"] == "ok" and status["exit_code"] == 0
+    json.loads((out / "parameters.json").read_text(), parse_constant=pytest.fail)  # strict JSON: no NaN
+
+
+@pytest.mark.parametrize("fault", [OSError(errno.ENOSPC, "No space left on device"), KeyboardInterrupt()],
+                         ids=["disk-full", "interrupted"])
+def test_a_fault_between_two_files_leaves_the_old_set(static_result, written, monkeypatch, fault):
+    """The second file to reach the disk fails: the folder must hold the old set, whole."""
+    from smoothid.report.outputs import write_outputs
+
+    before = _snapshot(written)
+    calls = []
+    real = os.fsync
+
+    def failing_fsync(fd):
+        calls.append(fd)
+        if len(calls) == 2:
+            raise fault
+        return real(fd)
+
+    monkeypatch.setattr(os, "fsync", failing_fsync)
+    newer = replace(static_result, method="a later run")  # its parameters.json differs
+    with pytest.raises(type(fault)):
+        write_outputs(newer, written, report=False)  # parameters.json reaches the disk, smoothed.csv fails
+    monkeypatch.undo()
+    assert _snapshot(written) == before
+    assert not [p for p in written.parent.iterdir() if p.name.startswith(".out.")]  # no half-written folder left
+    write_outputs(newer, written, report=False)  # and the next run replaces the whole set
+    assert json.loads((written / "parameters.json").read_text())["method"] == "a later run"
+
+
+# --- numerical failure ----------------------------------------------------------------------
+
+
+def test_a_numerical_breakdown_is_exit_3_with_the_report(tmp_path, monkeypatch):
+    import smoothid.check.run as run
+
+    def broken(*a, **k):
+        raise np.linalg.LinAlgError("Eigenvalues did not converge")
+
+    monkeypatch.setattr(run, "run_method", broken)
+    path = tmp_path / "flight.csv"
+    _static().to_csv(path, index=False)  # the shapes of static_result: its kernels are compiled
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["check", str(path), "--out", str(out), "--quiet"])
+    assert res.exit_code == 3, (res.stdout, res.stderr)
+    assert "Traceback" not in res.stderr and "LinAlgError: Eigenvalues did not converge" in res.stderr
+    params = json.loads((out / "parameters.json").read_text())
+    assert params["status"] == "numerical_failure" and params["converged"] is False
+    assert all(v["stderr"] is None for v in params["parameters"].values())
+    assert json.loads((out / "status.json").read_text())["status"] == "numerical_failure"
+    html = (out / "report.html").read_text()
+    assert "NOT converged" in html and "Eigenvalues did not converge" in html
+
+
+# --- faults in the inputs --------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def faulty(static_result):
+    """The record of ``static_result`` (so its compiled kernels serve) with a 0.5 rad/s
+    one-sample spike in q at t = 10 s and the yaw gyro's bias jumping by 0.02 rad/s at 14 s.
+    (The simulated VSRA flights, clean and with the same faults, are measured in
+    docs/reliability.md.)"""
+    d = _static()
+    d.loc[d.time == 10.0, "q"] += 0.5
+    d.loc[d.time >= 14.0, "r"] += 0.02
+    return check(d, estimate=ESTIMATE)
+
+
+def test_input_faults_are_named_with_their_times(faulty):
+    c = faulty.consistency.set_index("channel")
+    assert set(c.index[c.role == "input"]) == {"p", "q", "r", "ax", "ay", "az"}
+    assert not c.loc["q", "consistent"] and not c.loc["r", "consistent"]
+    q = c.loc["q", "faults"]
+    assert any(f["kind"] == "spike" and f["source"] == "input" and f["time"] == pytest.approx(10.0) for f in q), q
+    r = c.loc["r", "faults"]
+    assert any(f["kind"] in ("outlier", "step") and 12.0 <= f["time"] <= 16.0 for f in r), r
+    for ch in ("p", "ax", "ay", "az"):  # no false alarm on the healthy sensors
+        assert c.loc[ch, "consistent"], (ch, c.loc[ch, "detail"])
+    assert any(w.startswith("input q") and "t = 10 s" in w for w in faulty.warnings), faulty.warnings
+    js = faulty.to_json()["consistency"]
+    assert js["q"]["role"] == "input" and js["q"]["faults"] and js["phi"]["role"] == "output"
+    assert faulty.to_json()["consistent"] is False
+
+
+def test_input_faults_are_marked_in_the_report(faulty):
+    from smoothid.report.html import _input_faults
+
+    html = _input_faults(faulty)
+    assert html and "Pitch rate q" in html and "raw samples" in html and ">10<" in html
+
+
+def test_input_faults_reach_the_verdict_of_the_report_and_summary(faulty):
+    """Merged with issue 9's verdict: the banner is not "CONSISTENT" while an input has faults,
+    names them, counts output channels only; the faults table follows the verdict."""
+    from smoothid.report.html import render_report
+
+    html = render_report(faulty)
+    banner = html[html.index('<div class="banner'):]
+    banner = banner[: banner.index("</div>")]
+    n_out = int((faulty.consistency.role == "output").sum())
+    assert "NOT CONSISTENT" in banner and "Inputs with faults: q, r" in banner, banner
+    assert f"All {n_out} output channels" in banner or f"of {n_out} output channels" in banner, banner
+    assert "<h3>Input faults</h3>" in html
+    head = faulty.summary().splitlines()[0]
+    assert head.startswith("NOT CONSISTENT") and f"of {n_out} output channels" in head and "q, r" in head, head
+
+
+def test_a_gyro_failing_at_the_end_of_the_flight_is_flagged(static_result):
+    """The issue's real flight ended in a 49 rad/s roll-gyro spike and passed with no warning:
+    nothing comes after it, so neither the smoothing nor a spike test can see it return."""
+    d = _static()
+    d.loc[d.index[-5:], "p"] = 49.0
+    res = check(d, estimate=ESTIMATE)
+    p = res.consistency.set_index("channel").loc["p"]
+    assert not p["consistent"] and any(f["time"] == pytest.approx(19.75) for f in p["faults"]), p["faults"]
+    assert any(w.startswith("input p") and "19.75" in w for w in res.warnings), res.warnings
+    assert res.to_json()["consistent"] is False
+
+
+# --- a check of several segments (issue 11) meets the same contract ------------------------
+
+
+def _two_csv(tmp_path, second: pd.DataFrame) -> tuple[str, str]:
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    _static().to_csv(a, index=False)
+    second.to_csv(b, index=False)
+    return str(a), str(b)
+
+
+def test_a_gap_in_one_segment_is_refused_naming_that_file(tmp_path):
+    """Every segment's record goes through the input contract: a 5.05 s hole in the second
+    record (rows 9.95 s to 15 s, 101 intervals of 50 ms) is exit 2, one line naming that file
+    and the split that avoids it; status.json says the run failed."""
+    from smoothid.check.problem import build_problem  # noqa: F401 (the split below must build)
+    from smoothid.io import config_from_dict, read_record
+    from smoothid.io.plausibility import check_record
+
+    d = _static()
+    a, b = _two_csv(tmp_path, d[~((d.time > 9.96) & (d.time < 14.99))])
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["check", a, b, "--estimate", ESTIMATE, "--out", str(out), "--quiet"])
+    assert res.exit_code == 2, (res.stdout, res.stderr)
+    err = res.stderr.strip()
+    assert "Traceback" not in res.stderr and err.startswith("smoothid: error:") and "\n" not in err, err
+    assert err.startswith(f"smoothid: error: {b}: gap in the IMU time base") and a not in err, err
+    for words in ("of 5.05 s at 9.95 s", "t = 9.95 s to 15 s", "[[segments]]", 'to = 9.95', 'from = 15',
+                  "--from/--to"):
+        assert words in err, (words, err)
+    status = json.loads((out / "status.json").read_text())
+    assert status["status"] == "failed" and status["exit_code"] == 2 and "gap" in status["message"]
+    assert a in status["source"] and b in status["source"]
+    # the advice works: each side of the gap meets the contract
+    cfg = config_from_dict({})
+    for lo, hi in ((None, 9.95), (15.0, None)):
+        check_record(read_record(b, cfg, t_from=lo, t_to=hi), cfg)
+
+
+def test_a_gap_in_a_configured_segment_is_refused_naming_its_file(tmp_path):
+    d = _static()
+    _a, b = _two_csv(tmp_path, d[~((d.time > 9.96) & (d.time < 14.99))])
+    cfg = tmp_path / "segments.toml"
+    cfg.write_text('[[segments]]\nfile = "a.csv"\n\n[[segments]]\nfile = "b.csv"\nfrom = 2.0\n')
+    res = runner.invoke(app, ["check", "--config", str(cfg), "--out", str(tmp_path / "out"), "--quiet"])
+    assert res.exit_code == 2, (res.stdout, res.stderr)
+    assert f"{tmp_path / 'b.csv'}: gap in the IMU time base" in res.stderr and "[[segments]]" in res.stderr
+
+
+def test_the_memory_guard_counts_every_segment(tmp_path):
+    """Two records of 400 samples: the guard judges the 800 together (each segment's sweep is
+    kept until the shared step), at a limit where one alone would fit."""
+    from smoothid.check import CheckOptions
+    from smoothid.check.memory import MEMORY_MARGIN, guard_memory, peak_bytes
+    from smoothid.errors import InputError
+
+    a, b = _two_csv(tmp_path, _static())
+    limit = peak_bytes(600, 9, 3, 5) / MEMORY_MARGIN  # between one record and two
+    guard_memory("one", 400, 9, 3, 5, 20.0, limit=limit)  # one alone fits
+    with pytest.raises(InputError, match=r"2 segments \(a\.csv, b\.csv\): a check of 800 samples needs"):
+        check([a, b], estimate=ESTIMATE, options=CheckOptions(memory_limit=limit))
+
+
+def test_a_numerical_breakdown_of_segments_is_exit_3_with_status(tmp_path, monkeypatch):
+    """The segmented identification breaking down is handled like a single record's: exit 3,
+    every segment NUMERICAL_FAILURE, parameters.json, status.json and the report written."""
+    import smoothid.check.segments as segments
+
+    def broken(*a, **k):
+        raise np.linalg.LinAlgError("Eigenvalues did not converge")
+
+    monkeypatch.setattr(segments, "identify_segments", broken)
+    a, b = _two_csv(tmp_path, _static())
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["check", a, b, "--estimate", ESTIMATE, "--out", str(out), "--quiet"])
+    assert res.exit_code == 3, (res.stdout, res.stderr)
+    assert "Traceback" not in res.stderr and "LinAlgError: Eigenvalues did not converge" in res.stderr
+    params = json.loads((out / "parameters.json").read_text(), parse_constant=pytest.fail)
+    assert params["status"] == "numerical_failure" and params["converged"] is False
+    assert len(params["segments"]) == 2 and all(v["stderr"] is None for v in params["parameters"].values())
+    status = json.loads((out / "status.json").read_text())
+    assert status["status"] == "numerical_failure" and status["exit_code"] == 3 and status["sources"] == [a, b]
+    html = (out / "report.html").read_text()
+    assert "NOT converged" in html and "Eigenvalues did not converge" in html
+
+
+def test_segments_judge_each_ones_inputs_and_flag_the_unidentifiable(static_result):
+    """Two records at rest, a 0.5 rad/s one-sample q spike at 10 s in the second: its q is
+    inconsistent, the first segment's inputs are not, and the segmented result is not
+    consistent. Nothing measures a velocity: ax.bias and az.bias stay unidentifiable in the
+    shared estimates (no standard error), the gyro biases do not."""
+    from smoothid.check import SegmentedResult
+    from smoothid.report.html import render_report
+
+    d = _static()
+    d.loc[d.time == 10.0, "q"] += 0.5
+    res = check([_static(), d], estimate=ESTIMATE)
+    assert isinstance(res, SegmentedResult) and res.converged, res.engine.message
+    first, second = (s.consistency.set_index("channel") for s in res.segments)
+    assert first.loc[first.role == "input", "consistent"].all(), first.loc[first.role == "input", "detail"]
+    assert not second.loc["q", "consistent"]
+    assert any(f["kind"] == "spike" and f["time"] == pytest.approx(10.0) for f in second.loc["q", "faults"])
+    assert res.consistent is False and res.to_json()["consistent"] is False
+    p = res.parameters
+    assert not p.loc["ax.bias", "identifiable"] and not p.loc["az.bias", "identifiable"]
+    assert p.loc["p.bias", "identifiable"] and 0 < p.loc["p.bias", "stderr"] < 1e-3
+    js = res.to_json()["parameters"]
+    assert js["az.bias"]["stderr"] is None and js["az.bias"]["identifiable"] is False
+    html = render_report(res)
+    banner = html[html.index('<div class="banner'):]
+    assert "Inputs with faults: q (segment 2)" in banner[: banner.index("</div>")]
+    assert "<h3>Input faults</h3>" in html
+
+
+def test_a_batch_flight_that_failed_before_gets_its_new_set(static_result, tmp_path):
+    """A fleet batch flight's folder holds the error.json of an earlier failure: the new set is
+    swapped in over it (error.json goes with the old set), and a user's file is still refused."""
+    from smoothid.batch.store import stored_state, write_flight, write_flight_error
+    from smoothid.report.outputs import OutputDirError, check_output_dir
+
+    folder = tmp_path / "fleet" / "f1"
+    folder.mkdir(parents=True)
+    write_flight_error(folder, "f1.csv: empty file", "f1.csv")
+    write_flight(static_result, folder)
+    assert sorted(p.name for p in folder.iterdir()) == ["parameters.json", "report.html", "smoothed.csv",
+                                                         "status.json"]
+    src = tmp_path / "f1.csv"
+    src.write_text("older than the outputs\n")
+    os.utime(src, ns=(1, 1))
+    assert stored_state(folder, src).state == "done"
+    (folder / "notes.txt").write_text("mine")
+    with pytest.raises(OutputDirError, match="notes.txt"):
+        check_output_dir(folder)
+
+
+def test_out_may_not_hold_a_segments_record(tmp_path):
+    """--out is checked against every record of a check in segments, [[segments]] files too
+    (relative to the configuration), before anything is read."""
+    out = tmp_path / "out"
+    out.mkdir()
+    _static().to_csv(out / "smoothed.csv", index=False)  # an input named like an output
+    a = tmp_path / "a.csv"
+    _static().to_csv(a, index=False)
+    cfg = tmp_path / "segments.toml"
+    cfg.write_text('[[segments]]\nfile = "a.csv"\n\n[[segments]]\nfile = "out/smoothed.csv"\n')
+    for args in ([str(a), str(out / "smoothed.csv")], ["--config", str(cfg)]):
+        res = runner.invoke(app, ["check", *args, "--out", str(out), "--quiet"])
+        assert res.exit_code == 2, (res.stdout, res.stderr)
+        assert "contains the input" in res.stderr and "smoothed.csv" in res.stderr, res.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["smoothed.csv"]  # not even a status.json
