@@ -134,18 +134,24 @@ def test_thirty_percent_of_radar_samples_missing():
     assert np.all(np.abs(z) < 3.5), z
 
 
-def test_units_in_headers_give_the_same_identification():
+def test_units_in_headers_give_the_same_record():
+    """Units in the headers convert to exactly the SI record the check identifies from (so the
+    identification, a function of the record alone, is the same)."""
     sim = vsra_case(seed=5, duration=40.0)
     cfg = _config(sim)
-    si = check(sim.data, cfg, estimate="p.bias,q.bias,r.bias,az.bias")
+    si = read_record(sim.data, cfg)
     df = sim.data.copy()
     df["p"] = np.degrees(df["p"])
     df["az"] = df["az"] / 9.80665
     df["radar1_range"] = df["radar1_range"] / 0.3048
     df["phi"] = np.degrees(df["phi"])
     df = df.rename(columns={"p": "p [deg/s]", "az": "az [g]", "radar1_range": "radar1_range [ft]", "phi": "phi [deg]"})
-    conv = check(df, cfg, estimate="p.bias,q.bias,r.bias,az.bias")
-    np.testing.assert_allclose(conv.parameters["value"], si.parameters["value"], rtol=1e-6, atol=1e-12)
+    conv = read_record(df, cfg)
+    np.testing.assert_allclose(conv.inputs_array(), si.inputs_array(), rtol=1e-12, atol=1e-15)
+    cols = list(si.channels.columns)
+    np.testing.assert_allclose(conv.channels[cols].to_numpy(dtype=float), si.channels[cols].to_numpy(dtype=float),
+                               rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(conv.time, si.time)
 
 
 def test_noise_estimate_from_third_differences():

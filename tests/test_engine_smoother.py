@@ -115,7 +115,7 @@ def test_smoother_never_increases_the_cost_and_converges_from_a_poor_start():
     x0 = jnp.array([-1.0, 2.0])  # far from the truth (2.5, 0)
     w = jnp.zeros((data.N - 1, 1))
     J_prev = float(smoothing_cost(x0, w, residuals(model, rollout(model, DISC, x0, w, theta, data), theta, data), weights))
-    for iters in (1, 2, 3, 5, 8):
+    for iters in (1, 3, 8):  # each count compiles its own smoother
         sol = smooth(model, DISC, SmootherOptions(max_iterations=iters), theta, data, weights, x0, w)
         assert float(sol.J) <= J_prev + 1e-9
         J_prev = float(sol.J)

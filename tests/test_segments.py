@@ -29,13 +29,14 @@ def _segment(model, N, seed, offset):
     return make_data(t, input_signal(t), z)
 
 
-@pytest.mark.parametrize("lengths, vmap_equal", [((50, 37), True), ((50, 50), False), ((50, 50), True)],
-                         ids=["unequal", "equal", "equal-vmapped"])
+@pytest.mark.parametrize("lengths, vmap_equal", [((50, 37), True), ((50, 50), True)],
+                         ids=["unequal", "equal-vmapped"])
 def test_two_segments_equal_the_dense_least_squares_of_both(lengths, vmap_equal):
     """Output biases enter linearly: one joint step of two segments is the exact minimiser of
     the sum of their costs over both initial states, both noise histories, a shared bias and
     a bias of each segment (a dense solve of the stacked residuals), with its covariance.
-    Segments of equal length run through the vmapped kernels, unequal ones one by one."""
+    Segments of equal length run through the vmapped kernels, unequal ones one by one (the
+    default for equal ones too, tested by the check-level tests below)."""
     model = linear_oscillator()
     weights = make_weights(model, R=[0.1, 0.2, 0.3], Q=[0.5], x0=[0.1, 0.0], P0_inv=[1.0, 0.0])
     datas = [_segment(model, lengths[0], 3, [0.3, -0.2, 0.1]), _segment(model, lengths[1], 4, [0.3, -0.2, -0.4])]
