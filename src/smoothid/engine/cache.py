@@ -93,7 +93,7 @@ def enable_compilation_cache() -> str | None:
 
     try:
         jax.config.update("jax_compilation_cache_dir", folder)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     except Exception:  # pragma: no cover - an old JAX without the option: run uncached
         return None
     return folder
