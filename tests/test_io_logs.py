@@ -466,6 +466,8 @@ def test_gnss_speed_and_course_instead_of_ned_velocity(aplog):
     check_accounting(rec)
 
 
+@pytest.mark.skipif(not (SHARED / "px4_quad_mission_flight_esc_status.ulg").is_file(),
+                    reason="the shared PX4 mission log is not available")
 def test_ulog_speed_and_course():
     mission = SHARED / "px4_quad_mission_flight_esc_status.ulg"
     rec = read_record(mission, config_from_dict({"gnss": {"velocity": "speed-course"}}))
