@@ -129,6 +129,21 @@ def test_fraction_free_solve_equals_a_dense_solve():
         np.testing.assert_allclose(X, np.linalg.solve(P, R), rtol=1e-10, atol=1e-12)
 
 
+def test_fraction_free_solve_stays_finite_for_large_information():
+    """I + Gt'SGt reaches 1e5 to 1e14 on real records (attitudes weighted 3e7, a vibrating
+    quadrotor's noise): the elimination's entries must stay minors (Bareiss), not products of
+    every earlier pivot, which overflowed to NaN at q = 6 (docs/reliability.md)."""
+    rng = np.random.default_rng(7)
+    for scale in (1e5, 1e10, 1e14):
+        L = rng.normal(size=(6, 6))
+        P = np.eye(6) + scale * (L @ L.T)
+        R = rng.normal(size=(6, 10))
+        X = np.asarray(jax.jit(sweep._spd_solve_ff)(jnp.asarray(P), jnp.asarray(R)))
+        ref = np.linalg.solve(P, R)
+        assert np.all(np.isfinite(X))
+        np.testing.assert_allclose(X, ref, rtol=0, atol=1e-9 * np.max(np.abs(ref)))
+
+
 @pytest.mark.parametrize("block", [16, 4096])
 def test_fused_sweep_equals_the_accessory_solve_on_held_jacobians(kinematic, monkeypatch, block):
     """Block by block (several blocks, padding) or in one block: the smoother step of

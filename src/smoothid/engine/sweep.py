@@ -75,18 +75,24 @@ def _spd_solve_ff(P, R):
 
 
 def _gauss_jordan(M, q):
-    """Fraction-free Gauss-Jordan elimination of the SPD block ``M[:, :q]`` of ``M (q, q + p)``.
+    """Fraction-free (Bareiss) Gauss-Jordan elimination of the SPD block ``M[:, :q]`` of
+    ``M (q, q + p)``.
 
     Returns the numerators ``(q, p)`` and the pivots ``(q,)``: ``M[:, :q]^-1 M[:, q:]`` is
-    their ratio row by row. Every elimination step is a single element-wise update of the
-    augmented matrix (no division), so XLA fuses several steps into one kernel. For an SPD
-    matrix no pivoting is needed (the pivots are ratios of leading principal minors, all
-    positive); with eigenvalues of at least one the products stay far from overflow.
+    their ratio row by row (every pivot ends as the determinant). Each step is one element-wise
+    update of the augmented matrix, divided by the previous pivot (Bareiss): the entries stay
+    minors of ``M``, at most about ``d^q`` for diagonal entries ``d``. Without that division
+    they grew as ``d^(2^q)`` and overflowed for large information (``d`` ~ 1e5 at q = 6: a real
+    PX4 record whose attitudes weigh 3e7, docs/reliability.md). For an SPD matrix no pivoting
+    is needed (the pivots are leading principal minors, all positive).
     """
     rows = jnp.arange(q)[:, None]
+    prev = jnp.ones((), M.dtype)
     for k in range(q):
-        update = M[k, k] * M - M[:, k : k + 1] * M[k : k + 1, :]
+        pivot = M[k, k]
+        update = (pivot * M - M[:, k : k + 1] * M[k : k + 1, :]) / prev
         M = jnp.where(rows == k, M, update)
+        prev = pivot
     return M[:, q:], jnp.diagonal(M[:, :q])
 
 
