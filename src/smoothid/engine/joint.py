@@ -273,29 +273,28 @@ class _Group:
             self._step = joint_step
 
     def _call(self, fn, *lists):
+        """``fn`` on the members' entries of ``lists`` (stacked when batched)."""
         if self.batched:
-            out = fn(*[_stack(lst) for lst in lists], self.data, self.weights)
-            return out, [jax.tree_util.tree_map(lambda a, j=j: a[j], out) for j in range(len(self.members))]
-        out = fn(*[lst[0] for lst in lists], self.data, self.weights)
-        return out, [out]
+            return fn(*[_stack(lst) for lst in lists], self.data, self.weights)
+        return fn(*[lst[0] for lst in lists], self.data, self.weights)
+
+    def _per_member(self, out) -> list:
+        """A (batched) result split into one per member."""
+        if not self.batched:
+            return [out]
+        return [jax.tree_util.tree_map(lambda a, j=j: a[j], out) for j in range(len(self.members))]
 
     def sweep(self, thetas, x0s, ws, carries):
-        (out, carry), _ = self._call(self._sweep, thetas, x0s, ws)
+        out, carry = self._call(self._sweep, thetas, x0s, ws)
         carries[id(self)] = carry
-        if self.batched:
-            return [jax.tree_util.tree_map(lambda a, j=j: a[j], out) for j in range(len(self.members))]
-        return [out]
+        return self._per_member(out)
 
     def step(self, carries, d_thetas):
         d = jnp.asarray(np.stack(d_thetas)) if self.batched else jnp.asarray(d_thetas[0])
-        out = self._step(carries[id(self)], d)
-        if self.batched:
-            return [jax.tree_util.tree_map(lambda a, j=j: a[j], out) for j in range(len(self.members))]
-        return [out]
+        return self._per_member(self._step(carries[id(self)], d))
 
     def cost(self, thetas, x0s, ws):
-        out, _ = self._call(self._cost, thetas, x0s, ws)
-        return [float(v) for v in np.atleast_1d(np.asarray(out))]
+        return [float(v) for v in np.atleast_1d(np.asarray(self._call(self._cost, thetas, x0s, ws)))]
 
 
 _batched_step = compiler.jit(jax.vmap(joint_step.__wrapped__))
