@@ -28,3 +28,7 @@ def test_ulog_onboard_biases_appear_beside_the_identified_ones(tmp_path):
     # The airspeed sensor reads below 3 m/s on the ground: those samples are not used.
     assert "V" not in out["noise"]
     assert "below 3 m/s" in out["samples"]["V"]["reason"]
+    # Six seconds on the ground cannot time the GNSS (issue 20): its delay is no estimate.
+    delay = out["parameters"]["gnss.delay"]
+    assert delay["identifiable"] is False and delay["stderr"] is None
+    assert "gnss.delay is not identifiable" in html

@@ -232,6 +232,37 @@ def with_plausible_biases(table: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]
     return out, warnings
 
 
+#: A delay whose standard error exceeds this share of ``max_delay`` is not timed by the record:
+#: its two-sigma interval then spans half the range the check allows (a static or one-second
+#: record, whose channels barely change, gave 6,315 +- 429 ms and 960 ms).
+DELAY_RESOLUTION = 0.25
+
+
+def with_bounded_delays(table: pd.DataFrame, max_delay: float) -> tuple[pd.DataFrame, list[str]]:
+    """The parameter table with every delay (``<group>.delay``, s) beyond ``max_delay`` or with
+    a standard error above :data:`DELAY_RESOLUTION` times it marked not identifiable (no
+    standard error), and one warning per such delay (issue 20: what cannot be seen is not a
+    number). The first-order delay model is exact only near its whole-sample shift, which
+    ``max_delay`` bounds, so a value beyond it is an extrapolation, not an estimate."""
+    out, warnings = table.copy(), []
+    for name, row in table.iterrows():
+        if not str(name).endswith(".delay") or not bool(row["identifiable"]):
+            continue
+        value, err = float(row["value"]), float(row["stderr"])
+        if abs(value) <= max_delay and np.isfinite(err) and err <= DELAY_RESOLUTION * max_delay:
+            continue
+        why = (f"beyond the {max_delay * 1e3:.0f} ms that [delays] max_delay allows" if abs(value) > max_delay else
+               f"its standard error ({err * 1e3:.0f} ms) above {DELAY_RESOLUTION:.0%} of max_delay")
+        for col in ("stderr", "display_stderr", "stderr_cr"):
+            if col in out.columns:
+                out.loc[name, col] = np.nan
+        out.loc[name, "identifiable"] = False
+        warnings.append(f"{name} is not identifiable: the fit put it at {value * 1e3:.0f} ms, {why}; the record "
+                        "does not change enough to time this group (a static or very short record), so it is "
+                        "not an estimate")
+    return out, warnings
+
+
 def _with_sandwich(table: pd.DataFrame, sol: JointSolution, factors) -> pd.DataFrame:
     """The parameter table with ``stderr_cr`` (the Cramér-Rao value), ``stderr_factor`` and,
     where a factor is known, ``stderr`` (and its display) the corrected value. A factor below
@@ -298,6 +329,8 @@ def build_result(records, config: Config, problems, sol: JointSolution, labels, 
         factors = shared_correction_factors(problems, sol, disc, per_segment)
     table = _with_sandwich(table, sol, factors)
     table, implausible = with_plausible_biases(table)
+    table, untimed = with_bounded_delays(table, config.delays.max_delay)
+    implausible = implausible + untimed
     info = np.asarray(sol.information)
     diag = np.stack([np.diag(m) for m in info], axis=1) if info.size else np.zeros((len(sol.names), count))
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -326,7 +326,8 @@ def _estimate_cells(result, r, truth_col: bool) -> tuple[list[str], str]:
     """Cells value +- s.e., unit, [true], z-ratio; and the row's z text."""
     value, err, unit, factor = _display(r)
     if not _identifiable(r):
-        cells = [f"{format_number(value, 6)} (not identifiable)", unit]
+        # No number where the data give none (issue 20): the warning says where the fit ended.
+        cells = ["not identifiable", unit]
         if truth_col:
             t = _truth_value(result, r)
             cells.append(format_number(t * factor, 6) if t is not None else "n/a")
