@@ -1,6 +1,7 @@
 """The command line: outputs, exit codes, one-line errors without tracebacks."""
 
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -223,18 +224,60 @@ def test_python_dash_m_smoothid_is_the_command_line(tmp_path):
     assert proc.stderr.startswith("smoothid: error: ") and proc.stderr.count("\n") == 1 and "nope.csv" in proc.stderr
 
 
+def _two_pass_config(folder):
+    """The case's configuration with the radar ranges' noise left to the check: an identification
+    and then a noise estimation (two passes)."""
+    path = folder / "two-pass.toml"
+    text = (folder / "config.toml").read_text()
+    path.write_text("\n".join(ln for ln in text.splitlines() if not ln.startswith(("radar1_range =", "radar2_range ="))))
+    return path
+
+
+_PASS_LINE = re.compile(r"^smoothid: pass (\d+), ([^:]+): (\d+) iterations?, final cost (\S+) \(")
+
+
 def test_progress_and_warnings_are_plain_lines_when_piped(case, tmp_path, capfd):
+    """Issues 20 and 22: piped, one line per pass (what it was and why, its iterations and final
+    cost, as the solution's records have them), never one per iteration."""
     _, folder = case
-    code, out, err = _piped(capfd, "check", str(folder / "flight.csv"), "--config", str(folder / "config.toml"),
+    code, out, err = _piped(capfd, "check", str(folder / "flight.csv"), "--config", str(_two_pass_config(folder)),
                             "--out", str(tmp_path))
     assert code == 0, err
     lines = err.splitlines()
     assert lines and all(line.startswith("smoothid: ") for line in lines)
-    assert any(line.startswith("smoothid: iteration ") for line in lines)
+    assert not any(line.startswith("smoothid: iteration") for line in lines)
+    passes = [m.groups() for m in map(_PASS_LINE.match, lines) if m]
+    params = json.loads((tmp_path / "parameters.json").read_text())
+    assert [p[1] for p in passes] == params["pass_labels"] == ["identification", "noise estimation"]
+    assert [int(p[0]) for p in passes] == [1, 2]
+    assert len([ln for ln in lines if "pass" in ln and "iteration" in ln]) == len(passes)  # one line each
+    assert "maximum-likelihood" in next(ln for ln in lines if "noise estimation" in ln)  # and why it ran
+    # each pass's iterations and final cost are its stretch of the cost history (its start first)
+    history, start = params["cost_history"], 0
+    for _, _, iterations, cost in passes:
+        start += int(iterations)
+        assert cost == f"{history[start]:.6g}"
+        start += 1
+    assert start == len(history) and sum(int(p[2]) for p in passes) == params["iterations"]
     assert "\x1b[" not in out + err and "\u2501" not in out  # no colours, no box drawing
     # the tables are plain text, channel names whole (rich cut them to fit 80 columns)
     assert "radar1_elevation" in out and "estimate \u00b1 s.e." in out
     assert "report.html" in out.splitlines()[-1]
+
+
+def test_verbose_prints_every_iteration(case, tmp_path):
+    """``-v``: every iteration of the method as a line besides the pass line (CliRunner's
+    streams are not terminals)."""
+    _, folder = case
+    res = runner.invoke(app, ["check", str(folder / "flight.csv"), "--config", str(folder / "config.toml"),
+                              "--out", str(tmp_path), "--max-iterations", "3", "-v"])
+    assert res.exit_code == 3, res.stderr
+    history = json.loads((tmp_path / "parameters.json").read_text())["cost_history"]
+    lines = res.stderr.splitlines()
+    assert [ln for ln in lines if ln.startswith("smoothid: iteration ")] == [
+        f"smoothid: iteration {k}: cost {c:.6g}" for k, c in enumerate(history)]
+    assert [m.groups()[1:] for m in map(_PASS_LINE.match, lines) if m] == [("identification", "3",
+                                                                         f"{history[-1]:.6g}")]
 
 
 def test_version_and_help(capfd):
@@ -247,6 +290,14 @@ def test_version_and_help(capfd):
     assert "<bool>" not in out and "--quiet" in out and "--allow-truncated" in out
     assert "<smoothing|augmented|smack|filter-error|output-error>" in out
     assert "<csv|parquet" in out and "<joint|nested>" in out
+    # issue 22: the positional argument by its metavar alone, no Python type, no doubled "..."
+    assert "Usage: smoothid check [OPTIONS] [FLIGHT...]\n" in out and "\n  FLIGHT...  Flight record(s)" in out
+    assert "list[" not in out and "<str>" not in out and "...]..." not in out
+    assert "-v, --verbose" in out
+    for command, usage in (("identify", "MODEL [DATA...]"), ("batch", "INPUTS..."), ("inspect", "FLIGHT")):
+        code, out, _ = _piped(capfd, command, "--help")
+        assert code == 0 and f"Usage: smoothid {command} [OPTIONS] {usage}\n" in out, out
+        assert "list[" not in out and "<str>" not in out
     code, out, _ = _piped(capfd, "demo", "--help")
     assert code == 0 and "--quiet" in out
 

@@ -56,9 +56,15 @@ def test_a_python_model_on_a_bound_exits_3_with_the_outputs(case, capsys):
     '''), encoding="utf-8")
     out = case / "bound"
     code, _, err = _run(capsys, "identify", case / "model.py", case / "flight.csv", "--config", case / "cfg.toml",
-                        "--out", out, "--quiet")
+                        "--out", out)
     assert code == 3
     assert "Za = -1.5" in err and "bound" in err
+    # piped, one line per pass, labelled as the result's passes are (issues 20 and 22)
+    labels = json.loads((out / "parameters.json").read_text())["pass_labels"]
+    lines = [ln for ln in err.splitlines() if ln.startswith("smoothid: pass ")]
+    assert labels[:2] == ["identification", "bound"]
+    assert [ln.split(", ", 1)[1].split(":", 1)[0] for ln in lines] == labels
+    assert "held at them" in lines[1] and not any(ln.startswith("smoothid: iteration") for ln in err.splitlines())
     status = json.loads((out / "status.json").read_text())
     assert status["status"] == "at_bound" and status["exit_code"] == 3
     assert json.loads((out / "parameters.json").read_text())["parameters"]["Za"]["at_bound"] is True

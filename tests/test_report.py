@@ -21,6 +21,7 @@ from smoothid.report import (
     render_report,
     save_overview_png,
 )
+from smoothid.report import figures as F
 from smoothid.report.figures import channel_groups, unwrap_nan, wrap_deg
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -352,18 +353,61 @@ def test_other_parameter_kinds_and_unidentifiable(result):
     assert "not identifiable" in _section(html, "parameters")
 
 
-def test_convergence_marks_the_relaxation_and_has_integer_ticks(result):
+def _with_passes(result, kinds, lengths):
+    """``result`` with its cost history continued by passes of ``kinds`` (each ``lengths``
+    entries, its start first), as :meth:`JointSolution.after` records them."""
     e, seg = result.engine, result.segments[0]
-    hist = tuple(e.cost_history) + (e.cost_history[-1] * 0.9, e.cost_history[-1] * 0.8)
-    more = dict(cost_history=hist, history_starts=(len(e.cost_history),), history_labels=("noise estimation",))
-    res = dataclasses.replace(result, engine=dataclasses.replace(e, **more),
-                              segments=(dataclasses.replace(seg, engine=dataclasses.replace(seg.engine, **more)),))
+    hist, starts = list(e.cost_history), []
+    for n in lengths:
+        starts.append(len(hist))
+        hist += [hist[-1] * 0.9 ** (i + 1) for i in range(n)]
+    more = dict(cost_history=tuple(hist), history_starts=tuple(starts), history_labels=tuple(kinds))
+    return dataclasses.replace(result, engine=dataclasses.replace(e, **more),
+                               segments=(dataclasses.replace(seg, engine=dataclasses.replace(seg.engine, **more)),))
+
+
+def test_convergence_marks_the_relaxation_and_has_integer_ticks(result):
+    res = _with_passes(result, ["noise estimation"], [2])
     text = figure_svg(res, "convergence")
-    assert "2: noise estimation" in text
+    assert ">noise estimation<" in text and ">identification<" in text  # the legend: one entry per kind
     ticks = re.findall(r'text-anchor="middle" fill="#222">([^<]+)</text>', text)
     assert ticks and all(t.lstrip("\u2212").isdigit() for t in ticks if t != "iteration")
-    html = render_report(res, dpi=30)
-    assert "2 (noise estimation)" in _section(html, "convergence")
+    sec = _section(render_report(res, dpi=30), "convergence")
+    assert '<td>2</td><td class="l">noise estimation</td>' in sec
+
+
+def test_convergence_names_each_pass_once_by_what_it_was(result):
+    """Issue 22: seven passes, some one iteration long (the octorotor's re-centrings): the table
+    has one row per pass with its label, iterations and costs (every entry folded below), the
+    legend one entry per kind, the numbers at the dashed lines never closer than their spacing,
+    and the caption names every pass."""
+    kinds = ["delay re-centring", "delay re-centring", "noise estimation", "delay re-centring",
+             "delay re-centring", "datum re-centring"]
+    lengths = [2, 2, 5, 2, 1, 3]
+    res = _with_passes(result, kinds, lengths)
+    e = res.engine
+    first = len(e.cost_history) - sum(lengths)  # entries of the first pass
+    sec = _section(render_report(res, dpi=30), "convergence")
+    table, folded = sec.split("<details>")
+    rows = re.findall(r"<tr><td>(\d+)</td><td class=\"l\">([^<]+)</td><td[^>]*>([^<]+)</td><td>(\d+)</td>", table)
+    assert [r[1] for r in rows] == ["identification"] + kinds
+    assert [int(r[0]) for r in rows] == list(range(1, 8))
+    assert [int(r[3]) for r in rows] == [first - 1] + [n - 1 for n in lengths]  # updates: the start is not one
+    assert folded.count("<tr><td>") == len(e.cost_history)
+    assert f"{e.cost_history[-1]:.6g}" in table
+    fig = F.convergence_figure(res)
+    assert [s.label for s in fig.legend] == ["identification", "delay re-centring", "noise estimation",
+                                             "datum re-centring"]
+    text = figure_svg(res, "convergence")
+    assert text.count(">delay re-centring<") == 1
+    lines = [it for it in fig.rows[0][0].items if isinstance(it, svgplot.VLine)]
+    assert [ln.x + 0.5 for ln in lines] == list(e.history_starts)  # a dashed line at each pass's start
+    drawn = [(int(ln.text), ln.x) for ln in lines if ln.text]
+    assert drawn[0][0] == 2 and len(drawn) < len(lines)  # the one-entry passes leave no room
+    assert all(b - a >= F.PASS_NUMBER_SPACING * len(e.cost_history) for (_, a), (_, b) in zip(drawn, drawn[1:]))
+    caption = fig.caption
+    for k, lab in enumerate(["identification"] + kinds, start=1):
+        assert f"{k}: {lab} (" in caption
 
 
 def test_envelope_keeps_every_spike():

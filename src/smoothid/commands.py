@@ -12,7 +12,9 @@ kept); 1 an internal error (a bug: one line asking for a report, the traceback s
 
 Output: results (tables) on stdout; progress, warnings and errors on stderr, each message one
 line that is never wrapped. On a terminal, tables are drawn with rich and progress is a
-spinner; piped, tables are plain aligned text and progress is one plain line per step. A
+spinner (the current pass, iteration and cost) under one kept line per identification pass;
+piped, tables are plain aligned text and progress is one plain line per step and per pass
+(what the pass was and why, its iterations and final cost); ``-v`` adds every iteration. A
 stream whose reader has gone (``| head``) is silenced and the command carries on to its own
 exit code.
 """
@@ -20,6 +22,8 @@ exit code.
 from __future__ import annotations
 
 import errno
+import functools
+import math
 import os
 import shlex
 import sys
@@ -30,10 +34,36 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+from typer.core import TyperArgument, TyperCommand
 
 from smoothid import _signals
 from smoothid.errors import InputError
 from smoothid.methods import METHODS
+
+class _Argument(TyperArgument):
+    """A positional argument in the help as its metavar alone (``FLIGHT...``): no Python type
+    beside it (``<list[str]>``), only the choices of an enumeration."""
+
+    def display_type_rich(self, ctx):
+        return super().display_type_rich(ctx) if self.type_descriptor.is_choice else None
+
+    def _usage_display_name(self) -> str:
+        # the metavar says "..." itself where the argument repeats
+        name = self.display_name_raw
+        if self.metavar is None and self.nargs != 1:
+            name += "..."
+        return name if self.required else f"[{name}]"
+
+
+class _Command(TyperCommand):
+    """Every command of smoothid: its positional arguments helped as :class:`_Argument`."""
+
+    def __init__(self, *args, params=None, **kwargs):
+        for p in params or ():
+            if type(p) is TyperArgument:
+                p.__class__ = _Argument
+        super().__init__(*args, params=params, **kwargs)
+
 
 app = typer.Typer(
     add_completion=False,
@@ -200,15 +230,31 @@ def _print_table(title: str, header: list[str], rows: list[list[str]], left: int
 
 
 class _Progress:
-    """Progress of a check: a spinner on a terminal, plain lines on stderr otherwise."""
+    """Progress of a check or an identification on stderr (module docstring).
 
-    def __init__(self, quiet: bool):
+    Piped (a file or a pipe), plain lines: each step once it is done, and one line per
+    identification *pass* when it ends (what it was and why, its iterations, its final cost);
+    on a terminal, a Rich spinner with the current pass, iteration and cost, and the same pass
+    lines kept above it. ``verbose`` adds every stage of the method (each iteration) as a line.
+
+    Passes follow the protocol of :func:`smoothid.check.pipeline.identify_check` (and
+    :func:`smoothid.identify.identify`): ``progress(label, iteration, cost)`` once before each
+    continued pass, ``label`` a key of the ``PASSES`` tables, the stages of that pass then
+    called ``"<stage> (<label>)"``. A pass's iterations are the highest iteration number its
+    ``"iteration"`` stages reached (the method numbers its start 0), its cost the last one
+    reported: the entries of the solution's cost history for that pass.
+    """
+
+    def __init__(self, quiet: bool, verbose: bool = False):
         self.quiet = quiet
+        self.verbose = verbose and not quiet
         self.live = not quiet and _tty(sys.stderr)
         self.bar = None
         self.task = None
         self.pending: str | None = None  # said with the first step that follows it
         self.t0 = time.perf_counter()
+        self.passes = 0  # passes begun
+        self.current: _Pass | None = None
 
     def __enter__(self):
         if self.live:
@@ -221,41 +267,128 @@ class _Progress:
             self.task = self.bar.add_task("starting", total=None)
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, kind, exc, tb):
+        if kind is None:
+            self.end_pass()
         if self.bar is not None:
-            self.bar.__exit__(*exc)
+            self.bar.__exit__(kind, exc, tb)
 
-    def say(self, text: str) -> None:
-        if self.quiet:
+    def _keep(self, text: str) -> None:
+        """A line that stays: above the spinner on a terminal, on stderr otherwise."""
+        if self.bar is not None:
+            try:
+                self.bar.console.print(text, markup=False, highlight=False, soft_wrap=True)
+            except OSError as exc:
+                if not _is_broken_pipe(exc):
+                    raise
+                _silence(sys.stderr)
             return
+        if self.pending:
+            _line(sys.stderr, f"smoothid: {self.pending} ({time.perf_counter() - self.t0:.1f} s)")
+            self.pending = None
+        _line(sys.stderr, f"smoothid: {text}")
+
+    def _show(self, text: str) -> None:
+        """The spinner's text on a terminal (nothing piped)."""
         if self.bar is not None:
             self.bar.update(self.task, description=text)
+
+    def say(self, text: str) -> None:
+        """A step of the command (it ends the pass that ran before it)."""
+        if self.quiet:
+            return
+        self.end_pass()
+        if self.bar is not None:
+            self._show(text)
         else:
-            if self.pending:
-                _line(sys.stderr, f"smoothid: {self.pending} ({time.perf_counter() - self.t0:.1f} s)")
-                self.pending = None
-            _line(sys.stderr, f"smoothid: {text}")
+            self._keep(text)
 
     def later(self, doing: str, done: str) -> None:
         """A step shown at once on a terminal (``doing``) but, piped, printed (``done``) only
         when the next step starts, so that a bad input leaves one line on stderr: the error."""
+        if self.quiet:
+            return
         if self.bar is not None:
             self.say(doing)
         else:
             self.pending = done
 
+    def end_pass(self) -> None:
+        """Say the pass that is running, if any, as ended (its line)."""
+        p, self.current = self.current, None
+        if p is None or self.quiet:
+            return
+        why = _pass_reason(p.label)
+        self._keep(f"pass {p.number}, {p.label}: {p.iterations} iteration{'s' if p.iterations != 1 else ''}, final "
+                   f"cost {p.cost:.6g} ({p.last - p.start:.1f} s)" + (f"; {why}" if why else ""))
+
     def __call__(self, stage, iteration, cost):
         _signals.checkpoint()  # a signal swallowed on its way (a C callback, a destructor) ends the run here
         _signals.test_point("iteration")
-        from smoothid.check.pipeline import PASSES as CHECK_PASSES
-        from smoothid.identify.run import PASSES as IDENTIFY_PASSES
+        if self.quiet:
+            return
+        now = time.perf_counter()
+        if _pass_reason(stage) is not None:  # a continued pass begins: the last one ends
+            self.end_pass()
+            self.passes += 1
+            self.current = _Pass(self.passes, stage, now)
+            self._show(f"pass {self.passes}, {stage}")
+            return
+        if self.current is None:  # the first stage of the first pass
+            self.passes += 1
+            self.current = _Pass(self.passes, "identification", now)
+        p = self.current
+        base = stage.split(" (", 1)[0]
+        if base == "iteration":
+            p.iterations = max(p.iterations, int(iteration))
+        if _finite_number(cost):
+            p.cost = float(cost)
+        p.last = now
+        text = f"{stage} {iteration}: cost {cost:.6g}"
+        if self.verbose:
+            self._keep(text)
+        self._show(f"pass {p.number}, {p.label}: {base} {iteration}, cost {cost:.6g}")
 
-        PASSES = {**IDENTIFY_PASSES, **CHECK_PASSES}
-        if stage in PASSES:  # a pass that continues the identification: what it is and why
-            self.say(f"{stage} after {iteration} iterations (cost {cost:.6g}): {PASSES[stage]} (the iteration "
-                     "count restarts)")
-        else:
-            self.say(f"{stage} {iteration}: cost {cost:.6g}")
+
+@dataclass
+class _Pass:
+    """A pass as the console follows it."""
+
+    number: int
+    label: str
+    start: float
+    iterations: int = 0
+    cost: float = float("nan")
+    last: float = 0.0
+
+    def __post_init__(self):
+        self.last = self.start
+
+
+def _finite_number(x) -> bool:
+    try:
+        return math.isfinite(float(x))
+    except (TypeError, ValueError):
+        return False
+
+
+def _pass_reason(label: str) -> str | None:
+    """Why a pass labelled ``label`` ran (the ``PASSES`` tables of the check and of
+    :func:`smoothid.identify.identify`; ``"<kind> (<pass>)"``, a kind nested in another pass,
+    by its kind): ``""`` for the first identification, None for a label of neither table."""
+    table = _pass_table()
+    kind = label.split(" (", 1)[0]
+    if kind not in table:
+        return None
+    return "" if kind == "identification" else table[kind]
+
+
+@functools.cache
+def _pass_table() -> dict[str, str]:
+    from smoothid.check.pipeline import PASSES as CHECK_PASSES
+    from smoothid.identify.run import PASSES as IDENTIFY_PASSES
+
+    return {**IDENTIFY_PASSES, **CHECK_PASSES}
 
 
 def _command_line(ctx: typer.Context) -> str:
@@ -327,7 +460,7 @@ def _compilation_cache(quiet: bool) -> None:
 
 
 def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=False, max_iterations=None,
-               allow_truncated=False, strategy=None, truth=None, command=None, truth_named=True):
+               allow_truncated=False, strategy=None, truth=None, command=None, truth_named=True, verbose=False):
     from dataclasses import replace
 
     from smoothid.report.outputs import check_output_dir
@@ -347,12 +480,13 @@ def _run_check(flight, config, estimate, out, fmt, t_from, t_to, method, quiet=F
     options = replace(options, identify=ident)
 
     start = time.perf_counter()
-    with _Progress(quiet) as progress:
+    with _Progress(quiet, verbose) as progress:
         what = flight if isinstance(flight, str) else (", ".join(flight) if flight else "the [[segments]]")
         progress.later(f"reading {what}", f"read {what} and built the problem")
         _compile_marker()
         result = check(flight, config, estimate=estimate, format=fmt, t_from=t_from, t_to=t_to,
                        method=method, allow_truncated=allow_truncated, options=options, progress=progress)
+        progress.end_pass()
         if truth is not None:
             try:
                 result = result.with_truth(truth)
@@ -450,11 +584,11 @@ def _truth_beside(flight: str) -> str | None:
     return str(t) if p.suffix.lower() == ".csv" and t.is_file() else None
 
 
-@app.command("check")
+@app.command(cls=_Command, name="check")
 def check_command(
     ctx: typer.Context,
     flights: Optional[list[str]] = typer.Argument(
-        None, metavar="FLIGHT", show_default=False,
+        None, metavar="FLIGHT...", show_default=False,
         help="Flight record(s): CSV, Parquet, MAT, ULog (.ulg), DataFlash (.bin, .px4log). Several: manoeuvres "
              "flown with the same sensors, identified together (or list them as [[segments]] in the TOML)."),
     config: Optional[str] = typer.Option(None, "--config", "-c", metavar="TOML", help="TOML configuration."),
@@ -481,6 +615,8 @@ def check_command(
                                         help="truth.json of a simulated flight: true values beside the estimates "
                                              "(default: truth.json beside a CSV FLIGHT, if present)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress, tables or warnings; errors only."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Every iteration of every pass (default: one line "
+                                                                "per pass)."),
     fail_on_inconsistent: bool = typer.Option(False, "--fail-on-inconsistent",
                                               help=f"Exit {EXIT_INCONSISTENT} when the identification converged "
                                                    "but the verdict is not consistent (for scripts)."),
@@ -497,7 +633,7 @@ def check_command(
         result, paths, elapsed = _run_check(flight, config, estimate, out, fmt.value if fmt else None, t_from, t_to,
                                             method.value, quiet, max_iterations, allow_truncated,
                                             strategy.value if strategy else None, truth, _command_line(ctx),
-                                            truth_named)
+                                            truth_named, verbose)
     _finish(result, paths, elapsed, quiet, fail_on_inconsistent)
 
 
@@ -548,7 +684,8 @@ class Likelihood(str, Enum):
     joint = "joint"
 
 
-def _run_identify(model, files, config, out, method, estimate, max_iterations, likelihood, quiet, command):
+def _run_identify(model, files, config, out, method, estimate, max_iterations, likelihood, quiet, command,
+                  verbose=False):
     from smoothid.report.outputs import check_output_dir
 
     out = check_output_dir(out, inputs=[model, config, *files])  # before any computation
@@ -558,17 +695,18 @@ def _run_identify(model, files, config, out, method, estimate, max_iterations, l
 
     _compilation_cache(quiet)
     start = time.perf_counter()
-    with _Progress(quiet) as progress:
+    with _Progress(quiet, verbose) as progress:
         progress.later(f"reading {model} and the data", f"read {model} and the data")
         result = identify_files(model, files, config, method=method, estimate=estimate,
                                 max_iterations=max_iterations, likelihood=likelihood,
                                 progress=progress).with_command(command)
+        progress.end_pass()
         _signals.checkpoint()
         paths = _write_output_set(result, out, progress)
     return result, paths, time.perf_counter() - start
 
 
-@app.command("identify")
+@app.command(cls=_Command, name="identify")
 def identify_command(
     ctx: typer.Context,
     model: str = typer.Argument(..., metavar="MODEL",
@@ -591,6 +729,8 @@ def identify_command(
     max_iterations: Optional[int] = typer.Option(None, "--max-iterations", min=0, metavar="N",
                                                  help="Parameter updates per pass at most."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress or tables; errors only."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Every iteration of every pass (default: one line "
+                                                                "per pass)."),
 ):
     """Identify the parameters of a user model; write parameters.json, smoothed.csv, report.html."""
     files = list(data or [])
@@ -598,7 +738,7 @@ def identify_command(
     with _check_errors(out):
         result, paths, elapsed = _run_identify(model, files, config, out, method.value if method else None, estimate,
                                                max_iterations, likelihood.value if likelihood else None, quiet,
-                                               _command_line(ctx))
+                                               _command_line(ctx), verbose)
     code = RUN.code = 0 if result.converged else 3
     if not quiet:
         from smoothid.report.html import format_estimate
@@ -616,7 +756,7 @@ def identify_command(
         raise typer.Exit(code)
 
 
-@app.command("inspect")
+@app.command(cls=_Command, name="inspect")
 def inspect_command(
     flight: str = typer.Argument(..., metavar="FLIGHT", help="Flight record (any format smoothid check reads)."),
     config: Optional[str] = typer.Option(None, "--config", "-c", metavar="TOML", help="TOML configuration."),
@@ -661,10 +801,10 @@ def inspect_command(
             _line(sys.stdout, f"note: {n}")
 
 
-@app.command("batch")
+@app.command(cls=_Command, name="batch")
 def batch_command(
     ctx: typer.Context,
-    inputs: list[str] = typer.Argument(..., metavar="INPUTS",
+    inputs: list[str] = typer.Argument(..., metavar="INPUTS...",
                                        help="Flight records, or folders searched recursively for every supported format."),
     config: Optional[str] = typer.Option(None, "--config", "-c", metavar="TOML",
                                          help="TOML configuration, the same for every flight."),
@@ -716,9 +856,9 @@ def batch_command(
         raise typer.Exit(3)
 
 
-@app.command("simulate")
+@app.command(cls=_Command, name="simulate")
 def simulate_command(
-    case: Case = typer.Argument(Case.vsra, help="vsra (the paper's Sec. IV manoeuvre) or north-crossing."),
+    case: Case = typer.Argument(Case.vsra, metavar="CASE", help="vsra (the paper's Sec. IV manoeuvre) or north-crossing."),
     out: Path = typer.Option(Path("smoothid-sim"), "--out", "-o", metavar="DIR", help="Output folder."),
     seed: int = typer.Option(0, "--seed", metavar="N", help="Noise seed."),
     heading: Optional[float] = typer.Option(
@@ -740,7 +880,7 @@ def simulate_command(
         _line(sys.stdout, str(p))
 
 
-@app.command("demo")
+@app.command(cls=_Command, name="demo")
 def demo_command(
     ctx: typer.Context,
     out: Path = typer.Option(Path("smoothid-out"), "--out", "-o", metavar="DIR", help="Output folder."),
@@ -748,6 +888,8 @@ def demo_command(
     case: Optional[Path] = typer.Option(None, "--case", metavar="DIR",
                                         help="Folder of the simulated flight (default: OUT-case)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress, tables or warnings; errors only."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Every iteration of every pass (default: one line "
+                                                                "per pass)."),
 ):
     """Simulate the paper's VSRA flight, check it, write the report with the true values beside the estimates."""
     from smoothid.aircraft.simulate import vsra_case
@@ -761,7 +903,7 @@ def demo_command(
     with _check_errors(out):
         result, paths, elapsed = _run_check(str(files["flight.csv"]), str(files["config.toml"]), None, out,
                                             None, None, None, "smoothing", quiet, truth=str(files["truth.json"]),
-                                            command=_command_line(ctx))
+                                            command=_command_line(ctx), verbose=verbose)
     _finish(result, paths, elapsed, quiet)
 
 

@@ -210,6 +210,20 @@ def _models(problems, sol: JointSolution, disc, hessians=None):
     return out
 
 
+def _pass_progress(progress, label: str, earlier: JointSolution):
+    """``progress`` for a round that continues ``earlier``, by the passes' protocol of
+    :func:`smoothid.identify.identify`: told the round's ``label`` once, then its stages
+    labelled with it (None stays None)."""
+    if progress is None:
+        return None
+    progress(label, earlier.iterations, earlier.cost)
+
+    def labelled(stage, iteration, cost):
+        progress(f"{stage} ({label})", iteration, cost)
+
+    return labelled
+
+
 #: A round whose move is above this fraction of the last one's turns on L's Hessian.
 SLOW = 0.1
 
@@ -234,7 +248,7 @@ def identify_marginal(problems, per_segment, options, progress=None, label: str 
                          [np.zeros((len(p.estimate),) * 2) for p in current])
         curvature, HL = _curvature(layout, sol, models, use_hessian)
         priors = _with_prior(current, layout, models, curvature)
-        new = solve_segments("smoothing", priors, per_segment, options, progress)
+        new = solve_segments("smoothing", priors, per_segment, options, _pass_progress(progress, label, total))
         total = new.after(total, label)
         se = np.asarray(new.stderr, dtype=float)
         moved = float(np.max(np.abs(np.asarray(new.estimates) - np.asarray(sol.estimates)) / np.where(

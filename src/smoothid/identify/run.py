@@ -57,6 +57,8 @@ PASSES = {
     "bound": "estimates outside their bounds held at them; identifying the others again, warm-started",
     "bound release": "a held estimate whose gradient points back inside released; identifying again, warm-started",
     "noise relaxation": "output noise levels set to the residual RMS; identifying again, warm-started",
+    "marginal likelihood": "the log-determinant term of the marginal likelihood modelled about the estimate as a "
+                           "prior (the process noise integrated out); identifying again, warm-started",
 }
 
 

@@ -59,6 +59,7 @@ __all__ = [
     "after_identification_figure",
     "residuals_figure",
     "convergence_figure",
+    "pass_summary",
     "onboard_bias_figure",
     "overview_figure",
     "save_overview_png",
@@ -325,16 +326,52 @@ def pass_spans(engine) -> list[tuple[int, int, str]]:
     return [(a, b, lab) for a, b, lab in zip(bounds[:-1], bounds[1:], names)]
 
 
+#: The colour of each kind of pass in the convergence figure (its legend has one entry per
+#: kind); a kind not listed takes the grey.
+PASS_COLORS = {
+    "identification": COLORS["measured"],
+    "delay re-centring": COLORS["corrected"],
+    "noise estimation": COLORS["integrated"],
+    "datum re-centring": COLORS["residual"],
+    "noise relaxation": COLORS["integrated"],
+    "marginal likelihood": COLORS["residual"],
+    "bound": COLORS["model"],
+    "bound release": COLORS["model"],
+}
+#: A pass's number is written at its dashed line only this far (a fraction of the iterations
+#: drawn) from the last number written, so that no two numbers overlap; every pass is named
+#: in the caption.
+PASS_NUMBER_SPACING = 0.06
+
+
+def pass_kind(label: str) -> str:
+    """The kind of a pass labelled ``label`` (``"marginal likelihood (bound)"``: a round of
+    the marginal likelihood inside a bound pass is a marginal-likelihood round)."""
+    return label.split(" (", 1)[0]
+
+
+def pass_summary(engine) -> list[dict]:
+    """One entry per identification pass of ``engine`` (:func:`pass_spans`): ``number``,
+    ``label``, ``first`` and ``last`` entry of the cost history, ``iterations`` (parameter
+    updates: the first entry is the pass's start), ``start_cost`` and ``final_cost``."""
+    cost = [float(c) for c in engine.cost_history]
+    return [dict(number=k + 1, label=lab, first=a, last=b - 1, iterations=b - a - 1, start_cost=cost[a],
+                 final_cost=cost[b - 1]) for k, (a, b, lab) in enumerate(pass_spans(engine))]
+
+
 def convergence_figure(result) -> Figure:
-    """Cost J (Eq. 3) against iteration on a log scale, each identification pass marked and
-    numbered (its kind in the caption)."""
+    """Cost J (Eq. 3) against iteration on a log scale, each identification pass coloured by
+    its kind (one legend entry per kind) and marked by a dashed line with its number where
+    there is room for it (every pass named in the caption)."""
     e = result.engine
     cost = np.asarray(e.cost_history, dtype=float)
     it = np.arange(cost.size, dtype=float)
     spans = pass_spans(e)
-    left, right = [], []
-    for k, (a, b, _) in enumerate(spans):
-        color = COLORS["measured"] if k == 0 else COLORS["corrected"]
+    left, right, kinds = [], [], {}
+    last_number = -np.inf
+    for k, (a, b, lab) in enumerate(spans):
+        kind = pass_kind(lab)
+        color = kinds.setdefault(kind, PASS_COLORS.get(kind, COLORS["grey"]))
         left.append(Series(it[a:b], cost[a:b], color=color, width=1.2))
         left.append(Series(it[a:b], cost[a:b], color=color, markers=True, size=5.0))
         excess = cost[a:b] - cost[b - 1]
@@ -343,22 +380,24 @@ def convergence_figure(result) -> Figure:
             right.append(Series(it[a:b][keep], excess[keep], color=color, width=1.2))
             right.append(Series(it[a:b][keep], excess[keep], color=color, markers=True, size=5.0))
         if k > 0:
-            left.append(VLine(a - 0.5, color=COLORS["corrected"], text=str(k + 1)))
-            right.append(VLine(a - 0.5, color=COLORS["corrected"]))
+            room = a - last_number >= max(1.0, PASS_NUMBER_SPACING * cost.size)
+            left.append(VLine(a - 0.5, color=COLORS["grey"], text=str(k + 1) if room else None))
+            right.append(VLine(a - 0.5, color=COLORS["grey"]))
+            last_number = a if room else last_number
     caption = ("Cost J of Eq. (3) after each parameter update, the start first (left), and J \u2212 J_final of "
-               "its pass (right), both on log scales.")
+               "its pass (right), both on log scales, coloured by the kind of pass.")
     if len(spans) > 1:
-        kinds = "; ".join(f"{k + 1}: {lab}" for k, (_, _, lab) in enumerate(spans) if k > 0)
-        caption += (f" Dashed lines mark the passes that continue the identification, warm-started ({kinds}); J "
-                    "changes at a noise estimation because its weights changed, and the iteration count continues.")
+        named = "; ".join(f"{p['number']}: {p['label']} ({p['iterations']} iteration"
+                          f"{'' if p['iterations'] == 1 else 's'})" for p in pass_summary(e))
+        caption += (f" Dashed lines mark the passes that continue the identification, warm-started, numbered where "
+                    f"there is room ({named}); J changes at a noise estimation because its weights changed, and the "
+                    "iteration count continues.")
     return Figure(
         "convergence",
         [[Panel(left, ylabel="cost J", yscale="log", integer_x=True, xlabel="iteration"),
           Panel(right, ylabel="J \u2212 J_final", yscale="log", integer_x=True, xlabel="iteration")]],
         title="Convergence of the identification", caption=caption, sharex=False, row_height=170.0,
-        legend=[Series([], [], color=COLORS["measured"], label="1: identification")]
-        + [Series([], [], color=COLORS["corrected"], label=f"{k + 1}: {lab}") for k, (_, _, lab) in enumerate(spans)
-           if k > 0],
+        legend=[Series([], [], color=color, label=kind) for kind, color in kinds.items()],
     )
 
 

@@ -739,16 +739,27 @@ def _residual_stats(result) -> str:
 
 
 def _convergence(result, figs: _Figures) -> str:
+    """The convergence figure and one row per pass (what it was, its iterations, its first and
+    final cost); every iteration's cost folded below it."""
     cost = list(result.engine.cost_history)
     if not cost:
         return "<p>No cost history.</p>"
-    rows = []
-    for k, (a, b, label) in enumerate(F.pass_spans(result.engine)):
-        final = cost[b - 1]
-        for i in range(a, b):
-            rows.append([str(i), f"{k + 1} ({label})", f"{cost[i]:.3f}", f"{cost[i] - final:.2e}"])
+    passes = F.pass_summary(result.engine)
+    rows = [[str(p["number"]), p["label"], f"{p['first']}\u2013{p['last']}", str(p["iterations"]),
+             f"{p['start_cost']:.6g}", f"{p['final_cost']:.6g}"] for p in passes]
+    steps = []
+    for p in passes:
+        for i in range(p["first"], p["last"] + 1):
+            steps.append([str(i), str(p["number"]), f"{cost[i]:.6g}", f"{cost[i] - p['final_cost']:.2e}"])
     return (figs.block("convergence", "convergence history")
-            + _table(["Iteration", "Pass", "Cost J", "J \u2212 J_final of the pass"], rows, left=0, text=(1,)))
+            + _table(["Pass", "What it was", "Entries", "Iterations", "Cost J at its start", "Final cost J"],
+                     rows, left=0, text=(1,))
+            + '<p class="note">Each pass starts from where the one before it ended (its first entry is that '
+              "start, recomputed with the pass's record shift, datum or noise levels); its iterations are the "
+              "parameter updates after it.</p>"
+            + f"<details><summary>The cost after each of the {len(cost)} entries</summary>"
+            + _table(["Entry", "Pass", "Cost J", "J \u2212 J_final of the pass"], steps, left=0)
+            + "</details>")
 
 
 def _counts(seg) -> str:
