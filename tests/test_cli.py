@@ -319,3 +319,39 @@ def test_inspect_lists_channels_and_parameters(case, capfd):
     assert info["time_span"] == pytest.approx([0.0, 30.0])
     code, out, _ = _piped(capfd, "inspect", str(folder / "flight.csv"), "--config", str(folder / "config.toml"))
     assert code == 0 and "Parameters one may estimate" in out and "phi.scale" in out
+
+
+# ------------------------------------------------------------------------------------------
+# Issue 22: the gap refusal's advice runs
+
+
+_ADVISED = re.compile(r'\[\[segments\]\] file = "([^"]+)", from = ([-\d.]+), to = ([-\d.]+)')
+
+
+def test_following_the_gap_advice_runs(case, tmp_path):
+    """The shape of the shared VTOL ground log: one sample, a gap, then the record. The refusal
+    advises the stretch after the gap (not the lone first sample: "too little data: 1 samples"),
+    says the sample is left out, and the advised [[segments]] entry, followed to the letter,
+    checks every sample after the gap."""
+    sim, folder = case
+    data = pd.read_csv(folder / "flight.csv")
+    lone = data.iloc[[0]].assign(time=data["time"].iloc[0] - 0.5)  # 0.5 s before: a gap of many intervals
+    gapped = tmp_path / "gapped.csv"
+    pd.concat([lone, data]).to_csv(gapped, index=False)
+    res = runner.invoke(app, ["check", str(gapped), "--config", str(folder / "config.toml"), "--out",
+                              str(tmp_path / "refused")])
+    err = _one_line_error(res, "gap in the IMU time base", "left out, too short to identify", "(1 sample, fewer")
+    advised = _ADVISED.findall(err)
+    assert len(advised) == 1 and advised[0][0] == "gapped.csv", err
+    _, lo, hi = advised[0]
+    assert f"--from {lo} --to {hi}" in err
+    t = pd.read_csv(gapped)["time"].to_numpy()
+    assert ((t >= float(lo)) & (t <= float(hi))).sum() == len(data)  # the whole stretch, its edges kept
+    config = tmp_path / "advised.toml"
+    config.write_text((folder / "config.toml").read_text() + f'\n[[segments]]\nfile = "gapped.csv"\nfrom = {lo}\n'
+                      f"to = {hi}\n")
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["check", "--config", str(config), "--out", str(out), "--quiet"])
+    assert res.exit_code == 0, res.stderr
+    params = json.loads((out / "parameters.json").read_text())
+    assert params["converged"] and len(pd.read_csv(out / "smoothed.csv")) == len(data)

@@ -8,6 +8,7 @@ column or key, what was expected and the fix. See docs/reliability.md.
 
 import json
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -79,7 +80,35 @@ def test_a_five_second_gap_is_refused_naming_it(tmp_path):
     df = _frame()
     df = df[~((df.time > 49.96) & (df.time < 54.99))]  # 49.95 s, then 55.0 s
     _refused([_csv(tmp_path, df), "--out", str(tmp_path / "o")], "gap", "t = 49.95 s to 55 s",
-             "101 times the median interval", "--from/--to", "max_gap")
+             "101 times the median interval", "max_gap",
+             '[[segments]] file = "flight.csv", from = 0, to = 49.95; [[segments]] file = "flight.csv", from = 55, '
+             "to = 59.95")
+
+
+def test_the_gap_advice_lists_the_stretches_that_can_run():
+    """Issue 22: the advice is every stretch between the gaps that a check can take alone (its
+    bounds rounded outward, so that no edge sample is lost), and it names those it leaves out:
+    too few samples (the lone first sample of the shared VTOL log) or no output sample."""
+    df = _frame()  # 20 Hz, 0 to 59.95 s
+    t = df["time"].to_numpy()
+    keep = (t < 0.01) | ((t > 0.4) & (t < 20.0)) | ((t > 21.0) & (t < 21.3)) | ((t > 22.0) & (t < 30.0)) | (t > 31.0)
+    df = df[keep].copy()
+    df.loc[(df.time > 22.0) & (df.time < 30.0), ["phi", "theta", "psi"]] = np.nan  # inputs alone
+    df.loc[0, "time"] = 0.0004  # an edge that a rounding to the nearest millisecond would cut off
+    rec = read_record(df)
+    with pytest.raises(InputError) as info:
+        check_record(rec, config_from_dict({}))
+    msg = str(info.value)
+    advised = re.findall(r"from = ([\d.]+), to = ([\d.]+)", msg)
+    # 19.95 would drop the last sample of its stretch, at 399 * 0.05 = 19.950000000000003 s
+    assert advised == [("0.45", "19.951"), ("31.05", "59.95")], msg
+    assert "--from" not in msg  # two stretches: segments, not a window
+    assert "left out, too short to identify: 0 s (1 sample, fewer than the 10 a segment needs), 21.05 s to 21.25 s " \
+           "(5 samples, fewer than the 10 a segment needs), 22.05 s to 29.95 s (no output sample" in msg
+    time = rec.time
+    for lo, hi in advised:  # each advised window is one stretch, whole
+        window = time[(time >= float(lo)) & (time <= float(hi))]
+        assert not find_gaps(window, 4.5) and window.size == np.sum((t >= float(lo) - 1e-9) & (t <= float(hi) + 1e-9) & keep)
 
 
 def test_a_gap_below_the_configured_multiple_is_accepted(tmp_path):

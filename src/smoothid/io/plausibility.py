@@ -106,24 +106,117 @@ def _median_step(record: FlightRecord) -> float:
     return float(np.median(np.diff(record.time))) if len(record) > 1 else float("nan")
 
 
+#: Stretches between gaps listed in a refusal at most (the longest; the others are counted).
+MAX_ADVISED_SEGMENTS = 8
+
+
+@dataclass(frozen=True)
+class Stretch:
+    """Samples ``first`` to ``last`` (inclusive) of a record, between two gaps of its time base
+    (or its ends); ``reason`` is why a check cannot use it alone ("" when it can)."""
+
+    first: int
+    last: int
+    reason: str = ""
+
+    @property
+    def samples(self) -> int:
+        return self.last - self.first + 1
+
+
+def stretches(record: FlightRecord, gaps: list[Gap]) -> list[Stretch]:
+    """The record cut at every gap, in time order, each stretch with why it cannot be a segment
+    of its own: fewer samples than a record needs (:data:`~smoothid.io.record.MIN_SAMPLES`) or
+    no output sample to check the inputs against."""
+    from smoothid.io.record import MIN_SAMPLES
+
+    cuts = [g.index for g in gaps]
+    bounds = zip([0] + [c + 1 for c in cuts], cuts + [len(record) - 1])
+    outputs = [c for c in record.outputs if c in record.channels]
+    values = record.channels[outputs].to_numpy(dtype=float) if outputs else np.empty((len(record), 0))
+    found = []
+    for a, b in bounds:
+        n = b - a + 1
+        if n < MIN_SAMPLES:
+            why = f"{n} sample{'s' if n != 1 else ''}, fewer than the {MIN_SAMPLES} a segment needs"
+        elif not np.isfinite(values[a:b + 1]).any():
+            why = "no output sample to check the inputs against"
+        else:
+            why = ""
+        found.append(Stretch(a, b, why))
+    return found
+
+
+def _decimals(room: float) -> int:
+    """Decimals (at least 3) that round a time by less than a quarter of ``room`` s."""
+    d = 3
+    while d < 9 and 10.0 ** -d > room / 4:
+        d += 1
+    return d
+
+
+def _bound(t: float, decimals: int, up: bool) -> str:
+    """``t`` rounded outward (up for an end, down for a start) at ``decimals``, so that the
+    bound keeps its sample: following the advice must not drop the stretch's edge."""
+    text = f"{t:.{decimals}f}"
+    v = float(text)  # what the configuration will read
+    if (v < t) if up else (v > t):
+        text = f"{v + (10.0 ** -decimals if up else -(10.0 ** -decimals)):.{decimals}f}"
+    return text.rstrip("0").rstrip(".") if "." in text else text
+
+
+def gap_advice(record: FlightRecord, gaps: list[Gap]) -> tuple[list[tuple[str, str]], list[Stretch], int]:
+    """What a refusal of ``gaps`` advises: ``(from, to)`` of each stretch between them that a
+    check can use as a segment (the longest :data:`MAX_ADVISED_SEGMENTS`, in time order; each
+    bound rounded outward within the gap beside it), the stretches left out (too short, no
+    output), and how many usable stretches were not listed."""
+    t = np.asarray(record.time, dtype=float)
+    parts = stretches(record, gaps)
+    usable = [s for s in parts if not s.reason]
+    listed = sorted(sorted(usable, key=lambda s: -s.samples)[:MAX_ADVISED_SEGMENTS], key=lambda s: s.first)
+    d = _decimals(min(g.duration for g in gaps))
+    advised = [(_bound(t[s.first], d, up=False), _bound(t[s.last], d, up=True)) for s in listed]
+    return advised, [s for s in parts if s.reason], len(usable) - len(listed)
+
+
 def check_gaps(record: FlightRecord, config: Config) -> None:
-    """Refuse a record whose time base has a gap (module docstring)."""
+    """Refuse a record whose time base has a gap (module docstring), advising the segments
+    that a check can run: the stretches between the gaps with enough data (a stretch too short
+    to identify is left out and said so)."""
     max_gap = config.segment.max_gap
     gaps = find_gaps(record.time, max_gap)
     if not gaps:
         return
     g = max(gaps, key=lambda x: x.ratio)
     med = _median_step(record)
-    more = f" (the largest of {len(gaps)} gaps; split at each)" if len(gaps) > 1 else ""
+    more = f" (the largest of {len(gaps)} gaps)" if len(gaps) > 1 else ""
     src = str(record.source)
     name = Path(src).name if not src.startswith("<") else "FLIGHT"
     a, b = _fmt_t(g.t_before), _fmt_t(g.t_after)
+    advised, left_out, unlisted = gap_advice(record, gaps)
+    t = record.time
+    entries = "; ".join(f'[[segments]] file = "{name}", from = {lo}, to = {hi}' for lo, hi in advised)
+    if len(advised) == 1:
+        fix = (f"check the one stretch without a gap with --from {advised[0][0]} --to {advised[0][1]} (or in the "
+               f"configuration {entries})")
+    elif advised:
+        fix = (f"split the record at the gaps with [[segments]] entries in the configuration, one per stretch "
+               f"(identified together, one set of sensor errors): {entries}")
+        if unlisted:
+            fix += f" (the {len(advised)} longest; {unlisted} more stretch{'es' if unlisted != 1 else ''} between the " \
+                   "other gaps could be added the same way)"
+    else:
+        fix = "no stretch between the gaps has enough data to identify alone"
+    if left_out:
+        fix += "; left out, too short to identify: " + ", ".join(
+            f"{_fmt_t(t[s.first])} s" + (f" to {_fmt_t(t[s.last])} s" if s.last > s.first else "") + f" ({s.reason})"
+            for s in left_out[:MAX_ADVISED_SEGMENTS])
+        if len(left_out) > MAX_ADVISED_SEGMENTS:
+            fix += f" and {len(left_out) - MAX_ADVISED_SEGMENTS} more"
     raise InputError(
         f"{src}: gap in the IMU time base of {g.duration:.3g} s at {a} s (t = {a} s to {b} s, "
         f"{g.ratio:.0f} times the median interval of {med * 1e3:.3g} ms){more}; the model would integrate the "
-        f"rates across it: split the record around it with [[segments]] entries in the configuration "
-        f'(file = "{name}" with to = {a}, and again with from = {b}), or use --from/--to '
-        f"(or raise [segment] max_gap, now {max_gap:g})"
+        f"rates across it: {fix} (or raise [segment] max_gap, now {max_gap:g})"
     )
 
 
