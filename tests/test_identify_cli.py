@@ -105,3 +105,26 @@ def test_a_bad_configuration_key_is_one_line_with_the_fix(case, capsys):
     code, _, err = _run(capsys, "identify", case / "short_period.toml", case / "flight.csv", "--config",
                         case / "typo.toml", "--out", case / "t-out")
     assert code == 2 and "unknown key 'methd'" in err and "did you mean 'method'" in err
+
+
+def test_each_marginal_likelihood_round_is_one_line_matching_the_cost_history(case, capsys):
+    """The smoothing method's marginal likelihood continues in rounds, each a pass of the cost
+    history: piped, each is one line whose iterations and final cost are that pass's stretch of
+    the history (its start first), labelled as the result labels it."""
+    import re
+
+    (case / "smoothing.toml").write_text("[noise]\n" + "\n".join(f"{k} = {v!r}" for k, v in NOISE.items()
+                                                                if k.startswith("w_")) + "\n", encoding="utf-8")
+    out = case / "smoothing"
+    code, _, err = _run(capsys, "identify", case / "short_period.toml", case / "flight.csv", "--config",
+                        case / "smoothing.toml", "--out", out)
+    assert code == 0, err
+    params = json.loads((out / "parameters.json").read_text())
+    passes = re.findall(r"^smoothid: pass \d+, ([^:]+): (\d+) iterations?, final cost (\S+) ", err, re.M)
+    assert [p[0] for p in passes] == params["pass_labels"] and "marginal likelihood" in params["pass_labels"]
+    history, start = params["cost_history"], 0
+    for _, iterations, cost in passes:
+        start += int(iterations)
+        assert cost == f"{history[start]:.6g}", (passes, history)
+        start += 1
+    assert start == len(history)

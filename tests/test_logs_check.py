@@ -22,10 +22,28 @@ need_octo = pytest.mark.skipif(not OCTO.exists(), reason="shared flight logs not
 
 @pytest.fixture(scope="module")
 def octo(tmp_path_factory):
-    """The octorotor log checked once from the command line, with the preset alone."""
+    """The octorotor log checked once from the command line, with the preset alone (not quiet:
+    CliRunner's stderr is not a terminal, so its progress is the piped one)."""
     out = tmp_path_factory.mktemp("octo")
-    res = runner.invoke(app, ["check", str(OCTO), "--out", str(out), "--quiet"])
+    res = runner.invoke(app, ["check", str(OCTO), "--out", str(out)])
     return res, out
+
+
+@need_octo
+def test_piped_progress_of_a_real_log_is_one_line_per_pass(octo):
+    """Issues 20 and 22: about 80 "iteration" lines before; now one line per pass, labelled as
+    the solution records its passes, and the report's convergence table one row per pass."""
+    res, out = octo
+    labels = json.loads((out / "parameters.json").read_text())["pass_labels"]
+    lines = res.stderr.splitlines()
+    counted = [ln for ln in lines if "iteration" in ln]
+    assert len(counted) == len(labels), counted
+    assert [ln.split(", ", 1)[1].split(":", 1)[0] for ln in counted] == labels
+    assert all(ln.startswith(f"smoothid: pass {k}, ") for k, ln in enumerate(counted, 1))
+    html = (out / "report.html").read_text()
+    section = html[html.index('<section id="convergence"'):]
+    table = section[:section.index("<details>")]
+    assert table.count("<tr><td>") == len(labels)
 
 
 @need_octo

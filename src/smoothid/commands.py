@@ -283,10 +283,14 @@ class _Progress:
                     raise
                 _silence(sys.stderr)
             return
+        self._said()
+        _line(sys.stderr, f"smoothid: {text}")
+
+    def _said(self) -> None:
+        """The step said ``later`` is done: its line, with the time it took (piped)."""
         if self.pending:
             _line(sys.stderr, f"smoothid: {self.pending} ({time.perf_counter() - self.t0:.1f} s)")
             self.pending = None
-        _line(sys.stderr, f"smoothid: {text}")
 
     def _show(self, text: str) -> None:
         """The spinner's text on a terminal (nothing piped)."""
@@ -327,12 +331,15 @@ class _Progress:
         _signals.test_point("iteration")
         if self.quiet:
             return
+        self._said()  # the identification has begun: reading and building are done
         now = time.perf_counter()
         if _pass_reason(stage) is not None:  # a continued pass begins: the last one ends
             self.end_pass()
             self.passes += 1
-            self.current = _Pass(self.passes, stage, now)
-            self._show(f"pass {self.passes}, {stage}")
+            # a kind nested in another pass ("marginal likelihood (noise relaxation)") by its kind,
+            # as the solution's records label it
+            self.current = _Pass(self.passes, stage.split(" (", 1)[0], now)
+            self._show(f"pass {self.passes}, {self.current.label}")
             return
         if self.current is None:  # the first stage of the first pass
             self.passes += 1
