@@ -252,6 +252,10 @@ def test_progress_and_warnings_are_plain_lines_when_piped(case, tmp_path, capfd)
     assert [int(p[0]) for p in passes] == [1, 2]
     assert len([ln for ln in lines if "pass" in ln and "iteration" in ln]) == len(passes)  # one line each
     assert "maximum-likelihood" in next(ln for ln in lines if "noise estimation" in ln)  # and why it ran
+    # what the second pass did: the levels left to the check, and only those, by maximum likelihood
+    sources = {c: v["source"] for c, v in params["noise"].items()}
+    assert sources["radar1_range"] == sources["radar2_range"] == "likelihood"
+    assert sources["radar1_bearing"] == sources["phi"] == "config"
     # each pass's iterations and final cost are its stretch of the cost history (its start first)
     history, start = params["cost_history"], 0
     for _, _, iterations, cost in passes:
