@@ -5,6 +5,7 @@ import errno
 import json
 import math
 import os
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -253,16 +254,20 @@ def test_a_gap_in_one_segment_is_refused_naming_that_file(tmp_path):
     err = res.stderr.strip()
     assert "Traceback" not in res.stderr and err.startswith("smoothid: error:") and "\n" not in err, err
     assert err.startswith(f"smoothid: error: {b}: gap in the IMU time base") and a not in err, err
-    for words in ("of 5.05 s at 9.95 s", "t = 9.95 s to 15 s", "[[segments]]", 'to = 9.95', 'from = 15',
-                  "--from/--to"):
+    for words in ("of 5.05 s at 9.95 s", "t = 9.95 s to 15 s", '[[segments]] file = "b.csv", from = 0, to = 9.951',
+                  '[[segments]] file = "b.csv", from = 15, to = 19.951'):  # 9.95 would drop 199 * 0.05 s
         assert words in err, (words, err)
     status = json.loads((out / "status.json").read_text())
     assert status["status"] == "failed" and status["exit_code"] == 2 and "gap" in status["message"]
     assert a in status["source"] and b in status["source"]
-    # the advice works: each side of the gap meets the contract
+    # the advice works: each advised segment meets the contract, and together they hold every sample
     cfg = config_from_dict({})
-    for lo, hi in ((None, 9.95), (15.0, None)):
-        check_record(read_record(b, cfg, t_from=lo, t_to=hi), cfg)
+    kept = 0
+    for lo, hi in re.findall(r'file = "b.csv", from = ([\d.]+), to = ([\d.]+)', err):
+        rec = read_record(b, cfg, t_from=float(lo), t_to=float(hi))
+        check_record(rec, cfg)
+        kept += len(rec)
+    assert kept == len(read_record(b, cfg))
 
 
 def test_a_gap_in_a_configured_segment_is_refused_naming_its_file(tmp_path):
