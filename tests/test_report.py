@@ -87,9 +87,10 @@ def test_self_contained(page):
 
 def test_embedded_images_are_svg(page):
     images = _images(page)
-    # flight path, air data, inputs; initial check: attitudes + 2 radars; after: attitudes +
-    # 2 radars; convergence (figures are SVG since issue 12, and the flight path is new)
-    assert len(images) == 10
+    # flight path, inputs; initial check: attitudes + 2 radars; after: attitudes + 2 radars;
+    # convergence (figures are SVG since issue 12; no air data in this record, so no air-data
+    # figure since issue 22)
+    assert len(images) == 9
     for svg in _svgs(page):
         assert svg.startswith("<svg") and svg.endswith("</svg>")
 
@@ -229,13 +230,13 @@ def test_missing_radar_and_attitudes(result):
     att = _variant(result, outputs=("phi", "theta", "psi"))
     assert not any("radar" in n for n in available_figures(att))
     no_radar = render_report(att, dpi=40)
-    assert len(_images(no_radar)) == 6  # flight path, air data, inputs, initial and after attitudes, convergence
+    assert len(_images(no_radar)) == 5  # flight path, inputs, initial and after attitudes, convergence
     assert "Radar radar1" not in no_radar.split('<section id="samples">')[0]
     assert figure_png(att, "overview", dpi=30)[:8] == PNG_MAGIC
     radar_only = ("radar1_range", "radar1_bearing", "radar1_elevation")
     res = _variant(result, outputs=radar_only)
     html = render_report(res, dpi=40)
-    assert len(_images(html)) == 6  # flight path, air data, inputs, initial and after radar1, convergence
+    assert len(_images(html)) == 5  # flight path, inputs, initial and after radar1, convergence
     assert "attitudes" not in available_figures(res)
     assert figure_png(res, "overview")[:8] == PNG_MAGIC
 
@@ -302,7 +303,7 @@ def test_first_page_order_and_verdict(page, result):
 def test_figures_numbered_and_captioned(page):
     numbers = [int(n) for n in re.findall(r"<figcaption><b>Figure (\d+)\.</b>", page)]
     assert numbers == list(range(1, len(_images(page)) + 1))
-    for alt in ("flight path", "air data", "inputs"):
+    for alt in ("flight path", "inputs"):
         assert f'alt="{alt}"' in page
 
 
@@ -403,20 +404,39 @@ def test_sparse_channels_are_markers():
 
 def test_headings_on_their_natural_range():
     deg = math.pi / 180
-    # a heading from 10 to 80 deg, stored a turn up: shown 10 to 80, not 370 to 440
-    (a,) = natural_angle("psi", (np.linspace(10, 80, 50) + 360) * deg)
+    # a compass direction (GNSS course) from 10 to 80 deg, stored a turn up: shown 10 to 80
+    (a,) = natural_angle("course", (np.linspace(10, 80, 50) + 360) * deg)
     assert np.allclose([a.min(), a.max()], [10, 80])
     # crossing north, 350 -> 20 deg: shown -10 .. 20, one branch, no wrap
     raw = np.mod(np.linspace(350, 380, 50), 360) * deg
-    (b,) = natural_angle("psi", raw)
+    (b,) = natural_angle("course", raw)
     assert b.min() > -11 and b.max() < 21 and np.all(np.abs(np.diff(b)) < 5)
     # more than a turn: [0, 360) with a break at each wrap
-    (c,) = natural_angle("psi", np.linspace(0, 3 * 360 - 10, 300) * deg)
+    (c,) = natural_angle("course", np.linspace(0, 3 * 360 - 10, 300) * deg)
     finite = c[np.isfinite(c)]
     assert finite.min() >= 0 and finite.max() < 360 and np.isinf(c).sum() == 2
     # attitudes on (-180, 180]
     (d,) = natural_angle("phi", np.array([350.0, 10.0]) * deg)
     assert np.allclose(d, [-10.0, 10.0])
+
+
+def test_yaw_is_drawn_on_plus_minus_180():
+    """Issue 22: yaw as PX4 and ArduPilot log it, on (-180, 180], broken only where it crosses
+    +-180 (a compass direction would be drawn 150 to 250 deg here, without a break)."""
+    deg = math.pi / 180
+    (south,) = natural_angle("psi", np.linspace(150, 250, 101) * deg)  # through south
+    finite = south[np.isfinite(south)]
+    assert finite.min() > -180 and finite.max() <= 180
+    assert np.isinf(south).sum() == 1  # the one crossing of +-180, drawn as a break
+    k = int(np.flatnonzero(np.isinf(south))[0])
+    assert south[k - 1] > 175 and south[k + 1] < -175
+    # north: from 10 deg left to 10 deg right of north, stored 0..360 as some logs do: one
+    # continuous line inside the range, no break at 0 deg
+    (north,) = natural_angle("psi", np.mod(np.linspace(-170, 170, 69), 360) * deg)
+    assert np.isfinite(north).all() and np.allclose(north, np.linspace(-170, 170, 69))
+    # several turns: always inside the range
+    (spin,) = natural_angle("psi", np.linspace(0, 1000, 400) * deg)
+    assert np.nanmax(np.abs(spin[np.isfinite(spin)])) <= 180
 
 
 def test_tick_labels_one_format_no_negative_zero():

@@ -5,10 +5,11 @@ units: deg, deg/s, g, m, m/s from the catalogue, :mod:`smoothid.channels`). The 
 it as SVG (:func:`figure_svg`, :mod:`smoothid.report.svg`: fast, vector, decimated per pixel
 column); :func:`figure_png` draws the same description with matplotlib for use elsewhere.
 
-Angles are shown on their natural range: attitudes, air-data and elevation angles on
-(-180, 180] deg; headings (``psi``, course, radar bearings) on [0, 360) deg, or on
-(-180, 180] when the flight crosses north, and wrapped (the line broken at the wrap) only when
-they span more than a turn. Differences of angles are wrapped to (-180, 180] deg, as the
+Angles are shown on their natural range: attitudes (the yaw ``psi`` included, as PX4 and
+ArduPilot log it), air-data and elevation angles on (-180, 180] deg, the line broken only
+where it crosses +-180; compass directions (GNSS course, radar bearings) on [0, 360) deg, or
+on (-180, 180] when the flight crosses north, and wrapped (the line broken at the wrap) only
+when they span more than a turn. Differences of angles are wrapped to (-180, 180] deg, as the
 identification wraps angle residuals. A channel sampled slower than the grid (GNSS on the IMU
 grid of an autopilot log) is drawn as markers.
 
@@ -28,6 +29,16 @@ Figure names understood by :func:`figure_svg` and :func:`figure_png` (see
 
 ``<group>`` is a key of :data:`smoothid.channels.FIGURE_GROUPS` present in the result
 (``attitudes``, ``radar:<site>``, ``position``, ``velocity``, ``track``, ``air_angles``).
+
+**Time axis.** Time histories are drawn in seconds since the take-off when the log's flight
+detection gives the record one (:attr:`smoothid.io.record.FlightRecord.takeoff_time`), else
+since the segment's first sample; the axis label says which (:func:`time_axis`). The log's
+flight modes are shaded behind every time history and its arming and land-detector changes
+marked as dashed lines (:func:`timeline`), named in the first row of each figure.
+
+**Air data.** The air-data figure is drawn only when the record measures air data (an
+airspeed, an angle of attack or sideslip, pressures): a multirotor without an airspeed
+sensor has none, and its ground speed is no airspeed.
 """
 
 from __future__ import annotations
@@ -40,7 +51,7 @@ import numpy as np
 from smoothid import channels as catalogue
 from smoothid.aircraft.kinematic import STATE_NAMES
 from smoothid.report import svg
-from smoothid.report.svg import COLORS, ColorPath, Figure, HLine, Panel, Points, Series, VLine
+from smoothid.report.svg import COLORS, Band, ColorPath, Figure, HLine, Panel, Points, Series, VLine
 
 __all__ = [
     "DPI",
@@ -64,6 +75,8 @@ __all__ = [
     "save_overview_png",
     "is_heading",
     "natural_angle",
+    "time_axis",
+    "timeline",
     "unwrap_nan",
     "wrap_deg",
 ]
@@ -135,6 +148,14 @@ def _break_wraps(values_deg: np.ndarray) -> np.ndarray:
     return v
 
 
+def _euler(channel: str) -> bool:
+    """An attitude angle (roll, pitch, yaw): shown on (-180, 180] as the autopilots log it."""
+    try:
+        return catalogue.channel(channel).family == "attitude"
+    except ValueError:
+        return False
+
+
 def natural_angle(channel: str, *series_rad) -> list[np.ndarray]:
     """Series of one angle channel in deg, on one common natural branch (module docstring).
 
@@ -143,7 +164,7 @@ def natural_angle(channel: str, *series_rad) -> list[np.ndarray]:
     arrays = [np.asarray(s, dtype=float) for s in series_rad]
     if not _is_angle(channel):
         return [a * f for a in arrays]
-    if not is_heading(channel):
+    if not is_heading(channel) or _euler(channel):
         return [_break_wraps(wrap_deg(a * f)) for a in arrays]
     ref = unwrap_nan(arrays[0])
     un = [ref] + [_align_turns(ref, unwrap_nan(a)) for a in arrays[1:]]
@@ -185,6 +206,70 @@ def _measured_series(t, values, label="measured", color=COLORS["measured"], spar
     if sparse:
         return Series(t, values, color=color, markers=True, size=3.2, label=label)
     return Series(t, values, color=color, width=0.9, label=label)
+
+
+# ------------------------------------------------------------------------------------------
+# Time axis and the log's events
+
+#: Shades of the flight-mode bands, one per mode name in the order the log first uses them.
+MODE_SHADES = ("#e6eef8", "#f6eddc", "#e5f2e3", "#f3e4ee", "#ececec", "#e0f1f3", "#f7f3d9", "#ede6f6")
+
+
+def time_axis(result) -> tuple[float, str]:
+    """``(origin, label)`` of the time axis of a segment's figures: its record's take-off when
+    the log's flight detection gives one (seconds since take-off), else its first sample."""
+    rec = result.problem.record
+    if getattr(rec, "takeoff_time", None) is not None:
+        return float(rec.takeoff_time), "time since take-off [s]"
+    t = np.asarray(rec.time, dtype=float)
+    return (float(t[0]) if t.size else 0.0), "time since the segment start [s]"
+
+
+def _rel(result, t) -> np.ndarray:
+    """Times (log s) on the figures' axis (:func:`time_axis`)."""
+    return np.asarray(t, dtype=float) - time_axis(result)[0]
+
+
+def timeline(result, labelled: bool = True) -> list:
+    """The log's flight modes (:class:`~smoothid.report.svg.Band`) and its arming and
+    land-detector changes (:class:`~smoothid.report.svg.VLine`) inside the segment, on the
+    figures' time axis; named when ``labelled``. Empty for a record without events (tables)."""
+    rec = result.problem.record
+    ev = getattr(rec, "events", None)
+    t = np.asarray(rec.time, dtype=float)
+    if ev is None or not len(ev) or t.size < 2:
+        return []
+    t0 = time_axis(result)[0]
+    lo, hi = float(t[0]), float(t[-1])
+    items: list = []
+    modes = ev[ev["kind"] == "mode"]
+    shade = {name: MODE_SHADES[i % len(MODE_SHADES)] for i, name in enumerate(dict.fromkeys(modes["value"]))}
+    starts = modes["time"].to_numpy(dtype=float)
+    ends = np.append(starts[1:], np.inf)
+    for a, b, name in zip(starts, ends, modes["value"]):
+        a, b = max(a, lo), min(b, hi)
+        if b > a:
+            items.append(Band(a - t0, b - t0, color=shade[name], text=str(name) if labelled else None))
+    words = {"armed": "armed", "disarmed": "disarmed", "airborne": "take-off", "landed": "landed"}
+    marks = ev[ev["kind"].isin(("arming", "landed"))]
+    for when, value in zip(marks["time"].to_numpy(dtype=float), marks["value"]):
+        if lo < when <= hi:  # the segment's first sample is its start, not an event to mark
+            items.append(VLine(when - t0, color="#444", dash="4 3", width=0.9,
+                               text=words.get(str(value), str(value)) if labelled else None))
+    return items
+
+
+def _with_timeline(result, rows: list[list]) -> list[list]:
+    """Each panel of ``rows`` (time histories) over the log's timeline, named in the first row."""
+    out = []
+    for r, row in enumerate(rows):
+        new = []
+        for p in row:
+            if p is not None:
+                p.items = timeline(result, labelled=r == 0) + list(p.items)
+            new.append(p)
+        out.append(new)
+    return out
 
 
 # ------------------------------------------------------------------------------------------
@@ -238,9 +323,11 @@ def _integrated_channels(result) -> list[str]:
 # Figures of Sec. IV
 
 
-def _comparison(name, time, rows, title, caption, other_label, other_color, other_dash, diff_label,
+def _comparison(result, name, time, rows, title, caption, other_label, other_color, other_dash, diff_label,
                 sigmas=None, row_height=92.0) -> Figure:
-    """Rows of (measured and other overlaid | measured - other) for each channel."""
+    """Rows of (measured and other overlaid | measured - other) for each channel, on the time
+    axis of :func:`time_axis` (``time`` in log s) over the log's timeline."""
+    time = _rel(result, time)
     grid = []
     for i, (channel, meas, other) in enumerate(rows):
         m, y, d, unit = comparable(channel, meas, other)
@@ -262,7 +349,8 @@ def _comparison(name, time, rows, title, caption, other_label, other_color, othe
               Series([], [], color=COLORS["residual"], label=diff_label)]
     if sigmas:
         legend.append(Series([], [], color="#222", dash="2 2", label="\u00b1 assumed noise \u03c3"))
-    return Figure(name, grid, title=title, caption=caption, legend=legend, row_height=row_height)
+    return Figure(name, _with_timeline(result, grid), title=title, caption=caption, legend=legend,
+                  row_height=row_height, xlabel=time_axis(result)[1])
 
 
 def initial_check_figure(result, group: str) -> Figure:
@@ -271,7 +359,7 @@ def initial_check_figure(result, group: str) -> Figure:
     ic = result.initial_check
     rows = [(c, _measured(result, c), ic[f"integrated.{c}"].to_numpy(dtype=float)) for c in chans]
     return _comparison(
-        f"initial:{group}", ic["time"].to_numpy(), rows, f"Initial consistency check: {title}",
+        result, f"initial:{group}", ic["time"].to_numpy(), rows, f"Initial consistency check: {title}",
         "Measured outputs (left) against Eqs. (16) to (18) integrated from the measured rates and specific "
         "forces with nominal parameters (no bias, unit scale factors), from the initial-state guess; right: "
         "measured \u2212 integrated. A drift here is what the identification must explain.",
@@ -285,7 +373,7 @@ def after_identification_figure(result, group: str) -> Figure:
     e = result.engine
     rows = [(c, _measured(result, c), e.outputs[:, outputs.index(c)]) for c in chans]
     return _comparison(
-        f"after:{group}", e.time, rows, f"After identification: {title}",
+        result, f"after:{group}", e.time, rows, f"After identification: {title}",
         "Measured outputs (left) against the model outputs with the identified output errors (E h + b, "
         "measured space); right: residual, measured \u2212 model (wrapped for angles), with \u00b1 the noise "
         "standard deviation assumed in the last identification.",
@@ -298,19 +386,20 @@ def residuals_figure(result, group: str) -> Figure:
     title, chans = _group(result, group, outputs)
     e = result.engine
     rows = []
+    time = _rel(result, e.time)
     for c in chans:
         unit, f = display_factor(c)
         r = e.residuals[:, outputs.index(c)] * f
         sigma = result.problem.noise.get(c)
         items = [HLine(0.0, color="#999", dash=None, width=0.6),
-                 Series(e.time, r, color=COLORS["residual"], width=0.8, markers=svg.is_sparse(r), size=2.6)]
+                 Series(time, r, color=COLORS["residual"], width=0.8, markers=svg.is_sparse(r), size=2.6)]
         if sigma:
             items += [HLine(-sigma * f, color="#222", dash="2 2", width=1.0),
                       HLine(sigma * f, color="#222", dash="2 2", width=1.0)]
         rows.append([Panel(items, ylabel=_label(c, unit), title=catalogue.channel(c).label)])
-    return Figure(f"residuals:{group}", rows, title=f"Residuals after identification: {title}",
+    return Figure(f"residuals:{group}", _with_timeline(result, rows), title=f"Residuals after identification: {title}",
                   caption="Residual, measured \u2212 model, with \u00b1 the assumed noise standard deviation (dotted).",
-                  row_height=70.0)
+                  row_height=70.0, xlabel=time_axis(result)[1])
 
 
 def pass_spans(engine) -> list[tuple[int, int, str]]:
@@ -371,7 +460,7 @@ def onboard_bias_figure(result) -> Figure | None:
     if not cols:
         return None
     names = list(result.engine.names)
-    t = ob["time"].to_numpy(dtype=float)
+    t = _rel(result, ob["time"].to_numpy(dtype=float))
     rows = []
     for c in cols:
         channel = c[: -len(".bias")]
@@ -381,7 +470,7 @@ def onboard_bias_figure(result) -> Figure | None:
             items.append(HLine(float(result.engine.estimates[names.index(c)]) * f, color=COLORS["model"], dash="5 3",
                                width=1.2))
         rows.append([Panel(items, ylabel=_label(c, unit), title=catalogue.channel(channel).label)])
-    return Figure("onboard_biases", rows, title="Onboard bias estimates",
+    return Figure("onboard_biases", _with_timeline(result, rows), title="Onboard bias estimates", xlabel=time_axis(result)[1],
                   caption="The autopilot estimator's own bias estimates (solid) against the biases identified by this "
                           "check (dashed). The estimator may use another sign convention.",
                   legend=[Series([], [], color=COLORS["measured"], label="onboard"),
@@ -398,14 +487,16 @@ def overview_figure(result) -> Figure:
     groups = groups or channel_groups(outputs)[:2]
     nrows = max(len(g[2]) for g in groups)
     e = result.engine
+    time = _rel(result, e.time)
     grid = [[None] * len(groups) for _ in range(nrows)]
     for col, (_, title, chans) in enumerate(groups):
         for row, c in enumerate(chans):
             m, y, _, unit = comparable(c, _measured(result, c), e.outputs[:, outputs.index(c)])
-            grid[row][col] = Panel([_measured_series(e.time, m),
-                                    Series(e.time, y, color=COLORS["model"], dash="5 3", width=1.1, label="model")],
+            grid[row][col] = Panel([_measured_series(time, m),
+                                    Series(time, y, color=COLORS["model"], dash="5 3", width=1.1, label="model")],
                                    ylabel=_label(c, unit), title=title if row == 0 else "")
-    return Figure("overview", grid, title="After identification: measured and model outputs",
+    return Figure("overview", _with_timeline(result, grid), title="After identification: measured and model outputs",
+                  xlabel=time_axis(result)[1],
                   legend=[Series([], [], color=COLORS["measured"], label="measured"),
                           Series([], [], color=COLORS["model"], dash="5 3", label="model")], row_height=110.0)
 
@@ -428,6 +519,7 @@ def flight_path_figure(result) -> Figure | None:
     x, y, h = (_smoothed(result, s) for s in STATE_NAMES[3:6])  # the smoothed position states
     if t is None or x is None or y is None or h is None:
         return None
+    t = _rel(result, t)
     t0, t1 = float(t[0]), float(t[-1])
     track = [ColorPath(y, x, t, t0, t1)]
     height = [ColorPath(t, h, t, t0, t1)]
@@ -469,7 +561,7 @@ def flight_path_figure(result) -> Figure | None:
     return Figure(
         "flight_path",
         [[Panel(track, ylabel="north x [m]", xlabel="east y [m]", equal=True, title="Ground track"),
-          Panel(height, ylabel="height h [m]", xlabel="time [s]", title="Height", time_strip=(t0, t1))]],
+          Panel(timeline(result) + height, ylabel="height h [m]", xlabel=time_axis(result)[1], title="Height", time_strip=(t0, t1))]],
         title="Reconstructed flight path",
         caption="The smoothed trajectory of the kinematic model (Eqs. 16, 17), coloured by time (the strip along "
                 "the time axis is the key): left, the ground track with north up and equal scales; right, the "
@@ -477,12 +569,22 @@ def flight_path_figure(result) -> Figure | None:
         legend=legend, sharex=False, row_height=300.0)
 
 
+def has_air_data(result) -> bool:
+    """True when the segment's record measures a channel of the catalogue's air-data family."""
+    present = result.problem.record.channels.columns
+    return any(c in present for c in catalogue.family("airdata"))
+
+
 def air_data_figure(result) -> Figure | None:
     """The air-data family of the catalogue (airspeed, angle of attack, sideslip, and the
     other channels that see the air velocity where they are outputs) from the smoothed states,
     with the measured air data corrected for their identified errors where the record has
-    them."""
+    them; None when the record measures no air data (the kinematics alone give the ground
+    velocity, not the air's)."""
+    if not has_air_data(result):
+        return None
     t = _smoothed(result, "time")
+    t = None if t is None else _rel(result, t)
     speed = _smoothed(result, catalogue.measuring("airspeed"))
     slow = (speed < catalogue.AIRDATA_MIN_SPEED) if speed is not None else None
     rows = []
@@ -508,10 +610,11 @@ def air_data_figure(result) -> Figure | None:
     legend = ([Series([], [], color=COLORS["measured"], label="measured, errors removed")] if measured else []) \
         + [Series([], [], color=COLORS["model"], width=1.1, label="reconstructed")]
     wind = "wind.north" in (result.smoothed.columns if result.smoothed is not None else ())
-    return Figure("air_data", rows, title="Air data reconstructed from the kinematics",
+    return Figure("air_data", _with_timeline(result, rows), title="Air data reconstructed from the kinematics",
+                  xlabel=time_axis(result)[1],
                   caption="Air data (airspeed, angle of attack, sideslip) computed from the smoothed attitude and velocity "
                           + ("with the estimated wind" if wind else "in still air (no wind is estimated)")
-                          + f", at the air-data boom; the angles are left out below {catalogue.AIRDATA_MIN_SPEED:g} m/s, "
+                          + f", at the air-data sensor; the angles are left out below {catalogue.AIRDATA_MIN_SPEED:g} m/s, "
                           "where they are undefined. Where the record measures them, the measurements with their "
                           "identified errors removed are drawn too.",
                   legend=legend, row_height=92.0)
@@ -521,6 +624,7 @@ def inputs_figure(result) -> Figure | None:
     """Measured rates and specific forces against the smoothed, corrected ones (the inputs the
     model was driven with), and measured - smoothed with the identified error."""
     t = _smoothed(result, "time")
+    t = None if t is None else _rel(result, t)
     rec = result.problem.record.channels
     rows = []
     for c in catalogue.INPUTS:
@@ -540,7 +644,8 @@ def inputs_figure(result) -> Figure | None:
         rows.append([left, Panel(right, ylabel=_label(c, unit), title="measured \u2212 smoothed" if not rows else "")])
     if not rows:
         return None
-    return Figure("inputs", rows, title="Inputs: measured and corrected rates and specific forces",
+    return Figure("inputs", _with_timeline(result, rows), title="Inputs: measured and corrected rates and specific forces",
+                  xlabel=time_axis(result)[1],
                   caption="Left: the measured rates and specific forces and the inputs of the smoothed trajectory "
                           "(identified errors removed, the process noise of Eq. 1 applied). Right: measured \u2212 "
                           "smoothed, the input noise the smoother attributes to the sensors, and (dashed) the "
@@ -555,6 +660,7 @@ def inputs_figure(result) -> Figure | None:
 def wind_figure(result) -> Figure | None:
     """The estimated wind (``wind.north``, ``wind.east``, ``wind.down`` columns of ``smoothed``)."""
     t = _smoothed(result, "time")
+    t = None if t is None else _rel(result, t)
     rows = []
     for c, title in (("wind.north", "Wind from the south (north component)"),
                      ("wind.east", "Wind from the west (east component)"),
@@ -565,7 +671,7 @@ def wind_figure(result) -> Figure | None:
         rows.append([Panel([Series(t, v, color=COLORS["corrected"], width=1.1)], ylabel=f"{c} [m/s]", title=title)])
     if not rows:
         return None
-    return Figure("wind", rows, title="Estimated wind",
+    return Figure("wind", _with_timeline(result, rows), title="Estimated wind", xlabel=time_axis(result)[1],
                   caption="Components of the wind velocity estimated with the trajectory (velocity of the air mass "
                           "over ground, m/s).", row_height=80.0)
 

@@ -44,6 +44,8 @@ __all__ = [
     "format_number",
     "format_sig",
     "parameter_groups",
+    "report_id",
+    "fault_rows",
     "CORRELATION_HIGHLIGHT",
 ]
 
@@ -87,10 +89,16 @@ padding-top:.2em;font-size:.85em;color:var(--muted)}
 .keep{break-inside:avoid;page-break-inside:avoid}
 nav{font-size:.85em;color:var(--muted);margin:.3em 0}
 @page{size:A4;margin:13mm 12mm 14mm}
+table.summary{width:100%;font-size:.92em}table.summary th{width:7.5em;white-space:nowrap}
 @media print{body{max-width:none;margin:0;padding:0;font-size:10.5px}nav{display:none}
 .newpage{break-before:page;page-break-before:always}h2,h3{break-after:avoid;page-break-after:avoid}
-tr{break-inside:avoid}thead{display:table-header-group}.banner,.warn{break-inside:avoid}}
+tr{break-inside:avoid}thead{display:table-header-group}.banner,.warn{break-inside:avoid}
+table.whole{break-inside:avoid}tbody tr:first-child,tbody tr:nth-last-child(2){break-after:avoid}
+figure img{max-height:245mm;width:auto;max-width:100%;margin:0 auto}p.note{orphans:2;widows:2}}
 """
+
+#: A table of at most this many rows is kept on one printed page (no row left alone).
+WHOLE_TABLE_ROWS = 16
 
 
 # ------------------------------------------------------------------------------------------
@@ -209,13 +217,14 @@ def _table(header: list[str], rows: list[list[str]], left: int = 1, raw: bool = 
     head = "".join(_cell("th", i, h, left, False, text) for i, h in enumerate(header))
     body = "\n".join("<tr>" + "".join(_cell("td", i, v, left, raw, text) for i, v in enumerate(r)) + "</tr>"
                      for r in rows)
-    c = f' class="{cls}"' if cls else ""
+    classes = " ".join(x for x in (cls, "whole" if len(rows) <= WHOLE_TABLE_ROWS else None) if x)
+    c = f' class="{classes}"' if classes else ""
     return f"<table{c}>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table>"
 
 
 def _kv_table(rows: list[tuple[str, str]]) -> str:
     body = "\n".join(f'<tr><th class="l">{k}</th><td class="l">{v}</td></tr>' for k, v in rows)
-    return f"<table>\n{body}\n</table>"
+    return f'<table class="whole">\n{body}\n</table>'
 
 
 # ------------------------------------------------------------------------------------------
@@ -488,36 +497,217 @@ def _verdict(result) -> str:
             "residual below 0.3 of the floor is <i>not checked</i>: the smoother follows the channel.</p>")
 
 
-def _input_faults(result) -> str | None:
-    """Faults found in the inputs' smoothed noise and raw samples (:mod:`smoothid.check.faults`):
-    a small table with their times, or None when there are none. Kept apart from the verdict
-    table so that a redesigned report can place it where it likes."""
+#: Input faults named one by one on page one; the full list is the report's last appendix.
+WORST_FAULTS = 3
+
+_SEEN_IN = {"w-hat": "smoothed noise (w-hat)", "input": "raw samples"}
+
+
+def fault_rows(result) -> list[dict]:
+    """Every fault found in the inputs' smoothed noise and raw samples
+    (:mod:`smoothid.check.faults`), one dict each: ``segment`` (1-based), ``channel``,
+    ``kind``, ``time`` and ``end`` (log s), ``since`` and ``until`` (on the figures' time
+    axis, :func:`smoothid.report.figures.time_axis`), ``sigmas``, ``seen`` (where),
+    ``judged`` (False where the input is "not checked": an estimator's attitude corrections)."""
     v = getattr(result, "consistency", None)
     if v is None or "faults" not in v.columns:
-        return None
-    rows, judged = [], False
-    seg = "segment" in v.columns  # a check of several segments: each has its own inputs
+        return []
+    out = []
+    segments = tuple(result.segments)
     for r in v.itertuples():
         faults = r.faults if isinstance(r.faults, list) else []
-        judged |= bool(faults) and verdict_state(r.consistent) is False
+        k = int(getattr(r, "segment", 1) or 1)
+        origin = F.time_axis(segments[min(k, len(segments)) - 1])[0]
         for f in faults:
-            span = f"{f['time']:.6g} to {f['end']:.6g}" if f["end"] > f["time"] else f"{f['time']:.6g}"
-            rows.append(([str(r.segment)] if seg else [])
-                        + [channel_description(r.channel), f["kind"], span, format_number(f["sigmas"], 3),
-                           {"w-hat": "smoothed noise (w-hat)", "input": "raw samples"}.get(
-                               f["source"], f"the log: {f.get('detail', '')}")])
+            out.append({"segment": k, "channel": r.channel, "kind": f["kind"], "time": float(f["time"]),
+                        "end": float(f["end"]), "since": float(f["time"]) - origin, "until": float(f["end"]) - origin,
+                        "sigmas": float(f["sigmas"]),
+                        "seen": _SEEN_IN.get(f["source"], f"the log: {f.get('detail', '')}"),
+                        "judged": verdict_state(r.consistent) is False})
+    return out
+
+
+def _span(a: float, b: float) -> str:
+    return f"{a:.2f} to {b:.2f}" if b > a else f"{a:.2f}"
+
+
+def _time_word(result) -> str:
+    """How the figures' time axis counts, for table headings: "since take-off" or "since the
+    segment start" (of the first segment; every segment of a log counts alike)."""
+    return F.time_axis(result.segments[0])[1].replace("time ", "").replace(" [s]", "")
+
+
+def _input_faults(result, appendix: tuple[str, str] | None = None) -> str | None:
+    """Page one's account of the input faults: how many, in which inputs, when, the worst
+    few; the full list is in ``appendix`` (its anchor and letter; issue 22). None when there
+    are none."""
+    rows = fault_rows(result)
     if not rows:
         return None
-    table = (_table((["Segment"] if seg else []) + ["Input", "Kind", "Time (s)", "Size (sigma)", "Seen in"], rows,
-                    left=2 + seg)
-             + '<p class="note">Sizes in the channel\'s noise level per sample. The identified errors assume '
-             "healthy inputs: a fault here biases them; check the record around these times.</p>")
+    several = len(result.segments) > 1
+    judged = [f for f in rows if f["judged"]]
+    shown = judged or rows
+    per = {}
+    for f in shown:
+        per[f["channel"]] = per.get(f["channel"], 0) + 1
+    where = ", ".join(f"{c} ({n})" for c, n in per.items())
+    lo, hi = min(f["since"] for f in shown), max(f["until"] for f in shown)
+    worst = sorted(shown, key=lambda f: -f["sigmas"])[:WORST_FAULTS]
+    word = _time_word(result)
+    worst_text = "; ".join(f"{_e(f['channel'])} {_e(f['kind'])} of {_e(format_number(f['sigmas'], 3))} \u03c3 at "
+                           f"{_e(_span(f['since'], f['until']))} s" + (f" (segment {f['segment']})" if several else "")
+                           for f in worst)
+    full = f' The full list is <a href="#{appendix[0]}">appendix {_e(appendix[1])}</a>.' if appendix else ""
     if judged:
-        return table
-    # Only excursions nobody can judge (an estimator's attitude corrections): folded, not page one (issue 22).
-    return (f'<details><summary>{len(rows)} excursions of the smoothed input noise, not judged as faults: the '
-            "attitudes are the autopilot's estimates, whose corrections look like gyro faults (the inputs are "
-            "\"not checked\")</summary>" + table + "</details>")
+        head = (f"<p><b>{len(judged)} input fault{'s' if len(judged) != 1 else ''}</b> in {_e(where)}, from "
+                f"{lo:.2f} to {hi:.2f} s {_e(word)}. The largest: {worst_text}. Sizes in the channel's noise level "
+                "per sample. The identified errors assume healthy inputs: a fault biases them; check the record "
+                f"around these times.{full}</p>")
+        if len(judged) < len(rows):
+            head += (f'<p class="note">{len(rows) - len(judged)} further excursions of the smoothed noise of inputs '
+                     "that are not checked are listed there too.</p>")
+        return head
+    # Only excursions nobody can judge (an estimator's attitude corrections look like gyro faults).
+    return (f'<p>{len(rows)} excursions of the smoothed input noise in {_e(where)}, from {lo:.2f} to {hi:.2f} s '
+            f"{_e(word)}, <b>not judged as faults</b>: the attitudes are the autopilot's estimates, whose corrections "
+            f"look like gyro faults (the inputs are \"not checked\"). The largest: {worst_text}.{full}</p>")
+
+
+def _fault_list(result) -> str:
+    """The appendix of every input fault, in time order."""
+    rows = fault_rows(result)
+    several = len(result.segments) > 1
+    word = _time_word(result)
+    body = [([str(f["segment"])] if several else [])
+            + [channel_description(f["channel"]), f["kind"], _span(f["since"], f["until"]), _span(f["time"], f["end"]),
+               format_number(f["sigmas"], 3), f["seen"], "fault" if f["judged"] else "not judged (input not checked)"]
+            for f in sorted(rows, key=lambda f: (f["segment"], f["time"]))]
+    head = (["Segment"] if several else []) + ["Input", "Kind", f"Time {word} (s)", "Log time (s)", "Size (\u03c3)",
+                                               "Seen in", "Judged"]
+    return (_table(head, body, left=2 + several, text=(5 + several, 6 + several))
+            + '<p class="note">Sizes in the channel\'s noise level per sample. An input that is "not checked" (the '
+            "attitudes are an estimator's, computed from the same gyros) is listed but not judged.</p>")
+
+
+#: An estimate this many standard errors or more from its nominal value is named on page one.
+SIGNIFICANT = 3.0
+
+
+def _names(rows, seg: bool) -> list[str]:
+    return [r.channel if not seg else f"{r.channel} (segment {r.segment})" for r in rows]
+
+
+def _why_not_checked(detail) -> str:
+    """The reason an input is not checked, from its verdict's detail: "(not checked: REASON, ...)"."""
+    text = str(detail or "")
+    i = text.find("not checked: ")
+    if i < 0:
+        return "not judged"
+    reason = text[i + len("not checked: "):]
+    for stop in (", whose", ")", ";"):
+        reason = reason.split(stop)[0]
+    return reason.strip()
+
+
+def _first_clause(text: str, limit: int = 150) -> str:
+    """A caveat's first clause (up to its first colon or semicolon), for the summary."""
+    for stop in (": ", "; "):
+        text = text.split(stop)[0]
+    return text if len(text) <= limit else text[: limit - 1].rstrip() + "\u2026"
+
+
+def _summary_lines(result, faults_anchor: tuple[str, str] | None) -> list[tuple[str, str]]:
+    """The five lines under the verdict (issue 22): what was checked, what could not be and
+    why, the caveats, the identified errors, the input faults; each ``(label, html)``, read
+    from the verdicts, the warnings and the tables (no analysis of its own)."""
+    v, inputs = _split(getattr(result, "consistency", None))
+    segs = tuple(result.segments)
+    seg = v is not None and "segment" in v.columns
+    lines = []
+    # 1 what was checked
+    outputs = list(dict.fromkeys(c for s in segs for c in s.problem.outputs))
+    inp = [c for c in catalogue.INPUTS if any(c in s.record.channels.columns for s in segs)]
+    spans = []
+    for s in segs:
+        t = np.asarray(s.record.time, dtype=float)
+        origin, label = F.time_axis(s)
+        word = label.replace("time ", "").replace(" [s]", "")
+        if t.size:
+            spans.append(f"{t[-1] - t[0]:.1f} s ({t.size} samples, {t[0] - origin:.1f} to {t[-1] - origin:.1f} s {word})")
+    lines.append(("Checked", _e(f"{len(outputs)} output channels ({', '.join(outputs)}) against the kinematics of a "
+                                f"rigid aircraft driven by the inputs {', '.join(inp)}, over "
+                                + ("; ".join(spans) or "no samples")
+                                + (f" in {len(segs)} segments" if len(segs) > 1 else "") + ".")))
+    # 2 what could not be checked, and why
+    why = []
+    if v is not None and len(v):
+        unchecked = [r for r in v.itertuples() if verdict_state(r.consistent) is None]
+        if unchecked:
+            why.append(f"{', '.join(_names(unchecked, seg))}: the smoother follows them far below their noise, so the "
+                       "kinematics cannot contradict them")
+    if inputs is not None and len(inputs):
+        blind = [r for r in inputs.itertuples() if verdict_state(r.consistent) is None]
+        reasons = dict.fromkeys(_why_not_checked(r.detail) for r in blind)
+        for reason in reasons:
+            names = [r for r in blind if _why_not_checked(r.detail) == reason]
+            why.append(f"the inputs {', '.join(_names(names, seg))}: {reason}")
+    if not any(F.has_air_data(s) for s in segs):
+        why.append("air data (airspeed, angle of attack, sideslip): the record has none")
+    lines.append(("Not checked", _e("; ".join(why) + ".") if why else "nothing: every output channel was judged."))
+    # 3 the caveats (the warnings that are the record's caveats)
+    items = report_warnings(result)
+    known = {c for s in segs for c in caveats_of(s)}
+    cav = [(i, w) for i, w in enumerate(items, 1) if _is_caveat(w, known)]
+    lines.append(("Caveats", "; ".join(f"{_e(_first_clause(w))} (warning {i})" for i, w in cav) + "."
+                  if cav else "none."))
+    # 4 the identified errors that differ from their nominal value
+    groups = parameter_groups(result)
+    big, small = [], 0
+    for r in groups["sensor"]:
+        stderr = _finite(getattr(r, "stderr", None))
+        if not _identifiable(r) or stderr is None or stderr <= 0:
+            continue
+        z = (float(r.value) - _NOMINAL.get(_kind(r.name, r.kind), 0.0)) / stderr
+        if abs(z) >= SIGNIFICANT:
+            value, err, unit, _ = _display(r)
+            val, se = format_estimate(value, err if err is not None else math.nan)
+            big.append(f"{r.name} {val} \u00b1 {se}" + ("" if unit == "-" else f" {unit}"))
+        else:
+            small += 1
+    if not groups["sensor"]:
+        errors = "no sensor errors were estimated."
+    elif big:
+        errors = (f"{len(big)} differ from nominal by {SIGNIFICANT:g} standard errors or more: {', '.join(big)}"
+                  + (f"; the other {small} lie within." if small else "."))
+    else:
+        errors = f"none of the {small} estimated sensor errors differs from nominal by {SIGNIFICANT:g} standard errors."
+    lines.append(("Errors", _e(errors) + ' (<a href="#parameters">Table 1</a>)'))
+    # 5 the input faults
+    faults = fault_rows(result)
+    judged = [f for f in faults if f["judged"]]
+    where = ", ".join(dict.fromkeys(f["channel"] for f in (judged or faults)))
+    see = f' (<a href="#{faults_anchor[0]}">appendix {faults_anchor[1]}</a>)' if faults_anchor and faults else ""
+    if judged:
+        text = f"{len(judged)} in {_e(where)}: the identified errors assume healthy inputs{see}."
+    elif faults:
+        text = f"none judged; {len(faults)} excursions of the smoothed noise of {_e(where)}, not judged{see}."
+    else:
+        text = "none found."
+    lines.append(("Input faults", text))
+    return lines
+
+
+def caveats_of(segment) -> list[str]:
+    """The caveats among a segment's record notes."""
+    from smoothid.io.record import caveats
+
+    return caveats(segment.record.notes)
+
+
+def _summary(result, faults_anchor: tuple[str, str] | None) -> str:
+    rows = "\n".join(f'<tr><th class="l">{_e(k)}</th><td class="l">{v}</td></tr>'
+                     for k, v in _summary_lines(result, faults_anchor))
+    return f'<table class="summary keep">\n{rows}\n</table>'
 
 
 def _parameters(result) -> str:
@@ -537,7 +727,14 @@ def report_warnings(result) -> list[str]:
         items.insert(0, f"the identification did not converge: {result.engine.message}")
     for seg in result.segments:
         items += [c for c in caveats(seg.record.notes) if not any(i.endswith(c) for i in items)]
-    return items
+    known = {c for seg in result.segments for c in caveats(seg.record.notes)}
+    # the caveats of the data first: what the reader weighs before any finding (issue 22)
+    return [w for w in items if _is_caveat(w, known)] + [w for w in items if not _is_caveat(w, known)]
+
+
+def _is_caveat(warning: str, known) -> bool:
+    """A warning that is a record's caveat (itself, or prefixed with its segment)."""
+    return any(warning == c or warning.endswith(": " + c) for c in known)
 
 
 def _warnings(result) -> str:
@@ -561,6 +758,32 @@ def _digest(source: str) -> str | None:
         return h.hexdigest()
     except OSError:
         return None
+
+
+def report_id(result) -> str:
+    """The report's id: the first 12 hex digits of a SHA-256 over the SHA-256 of each input
+    file (the samples of a record that is no file), in segment order. The same inputs give
+    the same id, so a printed page names the data it came from."""
+    h = hashlib.sha256()
+    for source in dict.fromkeys(str(seg.record.source) for seg in result.segments):
+        digest = _digest(source)
+        if digest is not None:
+            h.update(digest.encode("ascii"))
+            continue
+        for seg in result.segments:  # a DataFrame: its own samples
+            if str(seg.record.source) == source:
+                h.update(np.ascontiguousarray(seg.record.time, dtype=np.float64).tobytes())
+                h.update(np.ascontiguousarray(seg.record.channels.to_numpy(dtype=np.float64)).tobytes())
+    return h.hexdigest()[:12]
+
+
+def _page_css(rid: str, name: str) -> str:
+    """The printed page's footer: the report id and the record on the left, the page number
+    on the right (CSS page-margin boxes, which Chromium prints from version 131)."""
+    safe = "".join(ch if ch.isalnum() or ch in " ._-,()+" else "_" for ch in name)[:80]
+    font = 'font-family:"DejaVu Sans",Helvetica,Arial,sans-serif;font-size:8px;color:#5a5a5a'
+    return (f'@page{{@bottom-left{{content:"smoothid report {rid} \\00b7  {safe}";{font}}}'
+            f'@bottom-right{{content:"page " counter(page) " of " counter(pages);{font}}}}}')
 
 
 def _toml_value(v) -> str:
@@ -853,9 +1076,18 @@ def render_report(result, *, title: str | None = None, dpi: int | None = None) -
     title = title or f"Kinematic consistency check: {name}"
     figs = _Figures(segments[0])
     groups = parameter_groups(r)
+    has_faults = bool(fault_rows(r))
+    onboard = any(seg.record.onboard_biases is not None for seg in segments)
+    letters = iter("ABCDEFGH")
+    letter = {a: next(letters) for a, keep in (("residuals", True), ("convergence", True), ("samples", True),
+                                                ("onboard", onboard), ("correlation", True), ("faults", has_faults))
+              if keep}
+    faults_at = ("faults", letter["faults"]) if has_faults else None
+    faults = _input_faults(r, faults_at)
     first = [
-        ("verdict", "1 Verdict per output channel", _verdict_banner(r) + _verdict(r)
-         + (f"<h3>Input faults</h3>{faults}" if (faults := _input_faults(r)) else "")),
+        ("verdict", "1 Verdict", _verdict_banner(r) + _summary(r, faults_at)
+         + "<h3>Verdict per output channel</h3>" + _verdict(r)
+         + (f"<h3>Input faults</h3>{faults}" if faults else "")),
         ("parameters", "2 Identified measurement errors (Table 1)", _parameters(r)),
     ]
     n = 3
@@ -885,16 +1117,18 @@ def render_report(result, *, title: str | None = None, dpi: int | None = None) -
 
     later = [("figures", f"{n} Figures", each(lambda seg: _figures_section(seg, figs)), "")]
     appendix = [
-        ("residuals", "A Residual statistics", each(_residual_stats)),
-        ("convergence", "B Convergence history", _convergence(segments[0], figs)),
-        ("samples", "C Samples per channel", each(_counts)),
+        ("residuals", f"{letter['residuals']} Residual statistics", each(_residual_stats)),
+        ("convergence", f"{letter['convergence']} Convergence history", _convergence(segments[0], figs)),
+        ("samples", f"{letter['samples']} Samples per channel", each(_counts)),
     ]
-    if any(seg.record.onboard_biases is not None for seg in segments):
-        appendix.append(("onboard", "D Onboard estimator biases",
+    if onboard:
+        appendix.append(("onboard", f"{letter['onboard']} Onboard estimator biases",
                          each(lambda seg: _onboard(r, seg, figs) if seg.record.onboard_biases is not None else "")))
-    appendix.append(("correlation", f"{'E' if len(appendix) == 4 else 'D'} Correlation of the estimates",
-                     _correlation(r)))
+    appendix.append(("correlation", f"{letter['correlation']} Correlation of the estimates", _correlation(r)))
+    if has_faults:
+        appendix.append(("faults", f"{letter['faults']} Input faults, the full list", _fault_list(r)))
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    rid = report_id(r)
     import smoothid
 
     all_sections = [(a, t, b, "") for a, t, b in first] + later + [(a, t, b, "") for a, t, b in appendix]
@@ -905,11 +1139,11 @@ def render_report(result, *, title: str | None = None, dpi: int | None = None) -
     body += "\n" + "\n".join(_keep_heading(_section(a, t, b)) for a, t, b in appendix)
     return (
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
-        f"<title>{_e(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
+        f"<title>{_e(title)}</title>\n<style>{_CSS}{_page_css(rid, name)}</style>\n</head>\n<body>\n"
         '<header class="title"><div class="kicker">Flight-test data report \u00b7 kinematic consistency check</div>'
         f"<h1>{_e(title)}</h1>"
-        f'<div class="meta">{_e(source)} \u00b7 generated {_e(stamp)} by smoothid {_e(smoothid.__version__)} \u00b7 '
-        f"{figs.count} figures</div></header>\n<nav>{nav}</nav>\n"
+        f'<div class="meta">{_e(source)} \u00b7 report <span class="rid">{_e(rid)}</span> \u00b7 generated {_e(stamp)} '
+        f"by smoothid {_e(smoothid.__version__)} \u00b7 {figs.count} figures</div></header>\n<nav>{nav}</nav>\n"
         f"{body}\n</body>\n</html>\n"
     )
 

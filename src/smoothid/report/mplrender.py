@@ -58,6 +58,14 @@ def png(fig: svg.Figure, dpi: int = 100) -> bytes:
                     ax.axhline(it.y, color=it.color, lw=it.width, ls=_dash(it.dash) or "-")
                 elif isinstance(it, svg.VLine):
                     ax.axvline(it.x, color=it.color, lw=it.width, ls=_dash(it.dash) or "-")
+                    if it.text:
+                        ax.annotate(it.text, (it.x, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -9),
+                                    textcoords="offset points", fontsize=6.5, color=it.color)
+                elif isinstance(it, svg.Band):
+                    ax.axvspan(it.x0, it.x1, color=it.color, lw=0, zorder=0)
+                    if it.text:
+                        ax.annotate(it.text, (it.x0, 0.0), xycoords=("data", "axes fraction"), xytext=(3, 3),
+                                    textcoords="offset points", fontsize=6.5, color="#555")
                 elif isinstance(it, svg.ColorPath):
                     x, y, t = (np.asarray(a, dtype=float) for a in (it.x, it.y, it.c))
                     ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(t)

@@ -36,6 +36,7 @@ __all__ = [
     "Series",
     "HLine",
     "VLine",
+    "Band",
     "ColorPath",
     "Points",
     "Panel",
@@ -119,6 +120,17 @@ class VLine:
     dash: str | None = "4 3"
     width: float = 1.0
     text: str | None = None  # written beside the line at the top of the panel
+
+
+@dataclass
+class Band:
+    """A span ``[x0, x1]`` of the x axis shaded behind the data (a flight mode), its ``text``
+    written inside at the foot of the panel where the span is wide enough to hold it."""
+
+    x0: float
+    x1: float
+    color: str = "#eeeeee"
+    text: str | None = None
 
 
 @dataclass
@@ -476,6 +488,11 @@ def _symbol(cv, shape: str, xv: float, yv: float, s: float, color: str) -> None:
         cv.add(f'<circle cx="{_q(xv)}" cy="{_q(yv)}" r="{_q(s / 2)}" fill="{color}" stroke="#fff" stroke-width="{U}"/>')
 
 
+def _text_width(text: str, size: float) -> float:
+    """Estimated width (px) of ``text`` at font ``size`` (DejaVu Sans: about 0.6 em a character)."""
+    return 0.6 * size * len(text)
+
+
 class _Canvas:
     def __init__(self):
         self.parts: list[str] = []
@@ -555,10 +572,24 @@ def _draw_panel(cv: _Canvas, p: Panel, left: float, top: float, w: float, h: flo
         elif isinstance(it, VLine):
             v = float(X(it.x))
             cv.add(f'<path d="M{_q(v)} {_q(top)}V{_q(top + h)}" {_stroke(it.color, it.width, it.dash)}/>')
+        elif isinstance(it, Band):
+            a, b = (min(max(float(X(v)), left), left + w) for v in (it.x0, it.x1))
+            if b > a:
+                cv.add(f'<rect x="{_q(a)}" y="{_q(top)}" width="{max(1, _q(b) - _q(a))}" height="{_q(h)}" '
+                       f'fill="{it.color}"/>')
     cv.add("</g>")
+    texts_end = [-math.inf, -math.inf]  # right end of the last text on each of two lines
     for it in p.items:  # symbols and texts unclipped
         if isinstance(it, VLine) and it.text:
-            cv.text(float(X(it.x)) + 4, top + 11, it.text, size=9.5, color=it.color)
+            x0 = float(X(it.x)) + 4
+            free = [k for k in (0, 1) if x0 > texts_end[k] + 3]
+            if free and left <= x0 - 4 <= left + w:  # a text that would overlap another moves down, else is left out
+                cv.text(x0, top + 11 + 11 * free[0], it.text, size=9.5, color=it.color)
+                texts_end[free[0]] = x0 + _text_width(it.text, 9.5)
+        if isinstance(it, Band) and it.text:
+            a, b = (min(max(float(X(v)), left), left + w) for v in (it.x0, it.x1))
+            if b - a > _text_width(it.text, 9.0) + 6:
+                cv.text(a + 3, top + h - 4, it.text, size=9.0, color="#555")
         if isinstance(it, Points):
             for i, (xv, yv) in enumerate(zip(X(it.x), Y(it.y))):
                 if not (math.isfinite(xv) and math.isfinite(yv)):
