@@ -122,7 +122,7 @@ def test_octorotor_report_has_the_flight_path_and_the_datum_apart(octo):
     res, out = octo
     html = (out / "report.html").read_text()
     figs = _figures(html)
-    for alt in ("flight path", "air data", "inputs"):
+    for alt in ("flight path", "inputs"):
         assert alt in figs, sorted(figs)
     assert {"Ground track", "Height"} <= set(_panels(figs["flight path"]))
     # the barometric reference is a datum offset, not a sensor error compared with zero
@@ -144,6 +144,90 @@ def test_estimator_corrections_are_not_gyro_faults_on_page_one(octo):
         entry = params["consistency"][c]
         assert entry["role"] == "input" and entry["consistent"] is None, (c, entry)
     html = (out / "report.html").read_text()
-    faults = html[html.index("Input faults"):]
-    assert faults.index("<details><summary>") < faults.index("<table")
-    assert "not judged as faults" in faults[:2000]
+    verdict = html[html.index('<section id="verdict">'):]
+    verdict = verdict[: verdict.index("</section>")]
+    faults = verdict[verdict.index("<h3>Input faults</h3>"):]
+    assert "<table" not in faults and "not judged as faults" in faults  # a sentence, not a 30-row table
+    assert re.search(r"\b30 excursions\b", faults) and "appendix" in faults
+
+
+def _section(html: str, anchor: str) -> str:
+    sec = html[html.index(f'<section id="{anchor}"'):]
+    return sec[: sec.index("</section>")]
+
+
+@need_octo
+def test_no_air_data_figure_for_a_multirotor_without_air_data(octo):
+    """Issue 22: the octorotor has no airspeed sensor; its ground speed is no airspeed, and
+    alpha and beta of a hovering multirotor are noise: no air-data figure, panel or caption."""
+    res, out = octo
+    html = (out / "report.html").read_text()
+    assert not any(c in json.loads((out / "parameters.json").read_text())["samples"] for c in ("V", "alpha", "beta"))
+    figs = _figures(html)
+    assert "air data" not in figs, sorted(figs)
+    titles = {t for svg in figs.values() for t in _panels(svg)}
+    assert not titles & {"Airspeed V", "Angle of attack alpha", "Sideslip angle beta"}, titles
+    assert "air-data boom" not in html and "Air data reconstructed" not in html
+    assert "air data (airspeed, angle of attack, sideslip): the record has none" in _section(html, "verdict")
+
+
+@need_octo
+def test_page_one_holds_summary_and_verdict_before_the_input_faults(octo):
+    res, out = octo
+    html = (out / "report.html").read_text()
+    first = html.index("<section")
+    assert html.index('<section id="verdict">') == first
+    verdict = _section(html, "verdict")
+    order = [verdict.index(k) for k in ('class="banner', '<table class="summary', "<h3>Verdict per output channel",
+                                        "<h3>Input faults</h3>")]
+    assert order == sorted(order), order
+    summary = verdict[verdict.index('<table class="summary'):]
+    summary = summary[: summary.index("</table>")]
+    labels = re.findall(r'<th class="l">([^<]+)</th>', summary)
+    assert labels == ["Checked", "Not checked", "Caveats", "Errors", "Input faults"]
+    # the caveats named there are the warnings that are caveats, and they come first
+    warnings = re.findall(r"<li>(.*?)</li>", _section(html, "warnings"))
+    assert "not independent sensors" in warnings[0] and "chosen automatically" in warnings[1]
+    assert "warning 1" in summary and "warning 2" in summary
+    # the full list of the input faults is the last section, after the figures
+    assert html.rindex("<section") == html.index('<section id="faults">') > html.index('<section id="figures">')
+    assert _section(html, "faults").count("<tr>") == 1 + 30  # its header and the 30 excursions
+
+
+@need_octo
+def test_report_id_and_page_numbers_in_the_print_footer(octo):
+    import hashlib
+
+    res, out = octo
+    html = (out / "report.html").read_text()
+    # the id: SHA-256 over the input file's SHA-256, computed here from the file itself
+    expected = hashlib.sha256(hashlib.sha256(OCTO.read_bytes()).hexdigest().encode()).hexdigest()[:12]
+    style = html[html.index("<style>"): html.index("</style>")]
+    footer = re.search(r"@page\{@bottom-left\{content:\"([^\"]*)\"", style)
+    assert footer and expected in footer.group(1) and OCTO.name in footer.group(1)
+    assert re.search(r'@bottom-right\{content:"page " counter\(page\) " of " counter\(pages\)', style)
+    assert f'<span class="rid">{expected}</span>' in html
+
+
+@need_octo
+def test_figures_on_time_since_takeoff_with_the_modes_and_yaw_on_180(octo):
+    res, out = octo
+    html = (out / "report.html").read_text()
+    figs = _figures(html)
+    assert "time since take-off [s]" in figs["inputs"] and "time [s]" not in figs["inputs"]
+    # the log's modes (sdlog2 STAT.MainState: MANUAL, AUTO_MISSION from 584.44 s, MANUAL from
+    # 648.23 s) shaded behind the height and named in the legend
+    from smoothid.report.figures import MODE_SHADES
+
+    for alt in ("flight path", "inputs"):
+        assert ">mode MANUAL</text>" in figs[alt] and ">mode AUTO_MISSION</text>" in figs[alt], alt
+    height = _panels(figs["flight path"])["Height"]
+    shades = re.findall(r'<rect x="[^"]+" y="[^"]+" width="[^"]+" height="[^"]+" fill="(#[0-9a-f]{6})"/>', height)
+    assert [c for c in shades if c in MODE_SHADES] == [MODE_SHADES[0], MODE_SHADES[1], MODE_SHADES[0]], shades
+    # yaw on (-180, 180]: every tick of the yaw panels inside it (0 to 360 before issue 22)
+    for alt in ("initial check attitudes", "after identification attitudes"):
+        body = _panels(figs[alt])["Yaw attitude psi"]
+        body = body[: body.index("</text>", body.index("psi [deg]"))]
+        ticks = [float(t.replace("\u2212", "-")) for t in re.findall(r'text-anchor="end" fill="#222">([^<]+)</text>',
+                                                                      body)]
+        assert ticks and max(abs(t) for t in ticks) <= 180, (alt, ticks)

@@ -212,7 +212,7 @@ def _measured_series(t, values, label="measured", color=COLORS["measured"], spar
 # Time axis and the log's events
 
 #: Shades of the flight-mode bands, one per mode name in the order the log first uses them.
-MODE_SHADES = ("#e6eef8", "#f6eddc", "#e5f2e3", "#f3e4ee", "#ececec", "#e0f1f3", "#f7f3d9", "#ede6f6")
+MODE_SHADES = ("#e9f0f9", "#f8f0e0", "#e8f4e6", "#f5e8f1", "#efefef", "#e4f3f5", "#f9f5de", "#f0eaf8")
 
 
 def time_axis(result) -> tuple[float, str]:
@@ -233,7 +233,9 @@ def _rel(result, t) -> np.ndarray:
 def timeline(result, labelled: bool = True) -> list:
     """The log's flight modes (:class:`~smoothid.report.svg.Band`) and its arming and
     land-detector changes (:class:`~smoothid.report.svg.VLine`) inside the segment, on the
-    figures' time axis; named when ``labelled``. Empty for a record without events (tables)."""
+    figures' time axis; the lines named when ``labelled``. A band carries its mode's name for
+    the figure's legend (:func:`mode_legend`), not written in the panel, where it would cross
+    the data. Empty for a record without events (tables)."""
     rec = result.problem.record
     ev = getattr(rec, "events", None)
     t = np.asarray(rec.time, dtype=float)
@@ -249,7 +251,7 @@ def timeline(result, labelled: bool = True) -> list:
     for a, b, name in zip(starts, ends, modes["value"]):
         a, b = max(a, lo), min(b, hi)
         if b > a:
-            items.append(Band(a - t0, b - t0, color=shade[name], text=str(name) if labelled else None))
+            items.append(Band(a - t0, b - t0, color=shade[name], mode=str(name)))
     words = {"armed": "armed", "disarmed": "disarmed", "airborne": "take-off", "landed": "landed"}
     marks = ev[ev["kind"].isin(("arming", "landed"))]
     for when, value in zip(marks["time"].to_numpy(dtype=float), marks["value"]):
@@ -257,6 +259,16 @@ def timeline(result, labelled: bool = True) -> list:
             items.append(VLine(when - t0, color="#444", dash="4 3", width=0.9,
                                text=words.get(str(value), str(value)) if labelled else None))
     return items
+
+
+def mode_legend(fig: Figure) -> list[Series]:
+    """A swatch per flight mode shaded in ``fig``, in the order the log first uses them."""
+    names = {}
+    for p in fig.panels:
+        for it in p.items:
+            if isinstance(it, Band) and it.mode:
+                names.setdefault(it.mode, it.color)
+    return [Series([], [], color=c, width=9.0, label=f"mode {n}") for n, c in names.items()]
 
 
 def _with_timeline(result, rows: list[list]) -> list[list]:
@@ -722,6 +734,13 @@ def make_figure(result, which: str) -> Figure | None:
     """The description of the figure called ``which`` (see the module docstring); None when
     the result has no data for it."""
     result = _segment(result)
+    fig = _built(result, which)
+    if fig is not None and (modes := mode_legend(fig)):
+        fig.legend = list(fig.legend) + modes
+    return fig
+
+
+def _built(result, which: str) -> Figure | None:
     kind, _, group = which.partition(":")
     builders = {"initial": initial_check_figure, "after": after_identification_figure,
                 "residuals": residuals_figure}

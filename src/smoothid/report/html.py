@@ -90,11 +90,12 @@ padding-top:.2em;font-size:.85em;color:var(--muted)}
 nav{font-size:.85em;color:var(--muted);margin:.3em 0}
 @page{size:A4;margin:13mm 12mm 14mm}
 table.summary{width:100%;font-size:.92em}table.summary th{width:7.5em;white-space:nowrap}
+table.verdict td:nth-child(n+8){font-size:.92em;color:#333}
 @media print{body{max-width:none;margin:0;padding:0;font-size:10.5px}nav{display:none}
 .newpage{break-before:page;page-break-before:always}h2,h3{break-after:avoid;page-break-after:avoid}
 tr{break-inside:avoid}thead{display:table-header-group}.banner,.warn{break-inside:avoid}
 table.whole{break-inside:avoid}tbody tr:first-child,tbody tr:nth-last-child(2){break-after:avoid}
-figure img{max-height:245mm;width:auto;max-width:100%;margin:0 auto}p.note{orphans:2;widows:2}}
+figure img{max-height:245mm;width:90%;margin:0 auto}p.note{orphans:2;widows:2}}
 """
 
 #: A table of at most this many rows is kept on one printed page (no row left alone).
@@ -224,7 +225,7 @@ def _table(header: list[str], rows: list[list[str]], left: int = 1, raw: bool = 
 
 def _kv_table(rows: list[tuple[str, str]]) -> str:
     body = "\n".join(f'<tr><th class="l">{k}</th><td class="l">{v}</td></tr>' for k, v in rows)
-    return f'<table class="whole">\n{body}\n</table>'
+    return f"<table>\n{body}\n</table>"
 
 
 # ------------------------------------------------------------------------------------------
@@ -487,7 +488,7 @@ def _verdict(result) -> str:
         header = ["Segment"] + header
     k = len(header) - len(["Channel", "Unit", "Residual RMS", "Noise floor", "Ratio", "Whiteness p", "Verdict"]
                           ) - (1 if why else 0)
-    return (_table(header, rows, left=2 + k, raw=True, text=(6 + k, 7 + k))
+    return (_table(header, rows, left=2 + k, raw=True, text=(6 + k, 7 + k), cls="verdict")
             + '<p class="note">Noise floor: the channel\'s white-noise level from its high-frequency content alone '
             "(third differences), independent of the model. A channel is consistent when its residual RMS is at most "
             "1.5 times the floor and its residual passes a one-sided whiteness test (the sum of its autocorrelations over "

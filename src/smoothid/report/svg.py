@@ -124,13 +124,15 @@ class VLine:
 
 @dataclass
 class Band:
-    """A span ``[x0, x1]`` of the x axis shaded behind the data (a flight mode), its ``text``
-    written inside at the foot of the panel where the span is wide enough to hold it."""
+    """A span ``[x0, x1]`` of the x axis shaded behind the data (a flight mode, named by
+    ``mode`` for a legend); ``text``, if given, is written inside at the foot of the panel
+    where the span is wide enough to hold it."""
 
     x0: float
     x1: float
     color: str = "#eeeeee"
     text: str | None = None
+    mode: str | None = None
 
 
 @dataclass
