@@ -315,6 +315,27 @@ def test_print_css_keeps_headings_with_figures(page):
         < figures.index("</div>")
 
 
+def test_print_keeps_table_rows_together_and_numbers_pages(page, result):
+    """Issue 22: a short table is never split, a long one never leaves its first or last row
+    alone on a page; every printed page carries the report id and its number."""
+    from smoothid.report.html import WHOLE_TABLE_ROWS, report_id
+
+    style = page[page.index("<style>"): page.index("</style>")]
+    assert "table.whole{break-inside:avoid}" in style
+    assert "tbody tr:first-child,tbody tr:nth-last-child(2){break-after:avoid}" in style
+    for table in re.findall(r"<table[^>]*>.*?</table>", page, flags=re.S):
+        rows = table.count("<tr>") - table.count("<thead><tr>")
+        if "<thead>" in table:
+            assert ('class="whole' in table or ' whole"' in table) == (rows <= WHOLE_TABLE_ROWS), table[:200]
+    rid = report_id(result)
+    assert re.fullmatch(r"[0-9a-f]{12}", rid) and f'content:"smoothid report {rid}' in style
+    assert 'counter(page) " of " counter(pages)' in style
+    # a DataFrame has no file: its samples name it, so another record gives another id
+    rec = result.segments[0].record
+    shifted = dataclasses.replace(rec, channels=rec.channels + 1e-9)
+    assert report_id(_variant(result, record=shifted)) != rid
+
+
 def test_no_negative_zero_anywhere(page):
     text = re.sub(r'src="data:[^"]+"', "", page)
     assert not re.search(r"(?<![\w.])[-\u2212]0(\.0+)?(?![\w.])", text)

@@ -1036,7 +1036,8 @@ def _correlation(result) -> str:
             attr = f' class="{cls}"' if cls else ""
             cells.append(f"<td{attr}>{_e(_fixed(M[i, j], 3))}</td>")
         body.append(f'<tr><th class="l">{_e(n)}</th>' + "".join(cells) + "</tr>")
-    return (f"<table>\n<thead>{head}</thead>\n" + "\n".join(body) + "\n</table>"
+    whole = ' class="whole"' if len(names) <= WHOLE_TABLE_ROWS else ""
+    return (f"<table{whole}>\n<thead>{head}</thead>\n" + "\n".join(body) + "\n</table>"
             f'<p class="note">Highlighted: |r| &gt; {CORRELATION_HIGHLIGHT}; such pairs are barely '
             "separated by the data.</p>")
 
