@@ -193,10 +193,13 @@ def test_input_faults_are_named_with_their_times(faulty):
 
 
 def test_input_faults_are_marked_in_the_report(faulty):
-    from smoothid.report.html import _input_faults
+    from smoothid.report.html import _fault_list, _input_faults
 
-    html = _input_faults(faulty)
-    assert html and "Pitch rate q" in html and "raw samples" in html and ">10<" in html
+    # page one: how many, in which inputs, the worst; the appendix: every fault (issue 22)
+    html = _input_faults(faulty, ("faults", "F"))
+    assert html and "input fault" in html and "q (" in html and 'href="#faults"' in html
+    table = _fault_list(faulty)
+    assert "Pitch rate q" in table and "raw samples" in table and ">10.00<" in table
 
 
 def test_input_faults_reach_the_verdict_of_the_report_and_summary(faulty):

@@ -2,22 +2,30 @@
 
 :func:`render_report` lays the report out like a flight-test data report:
 
-* **First page**: the verdict (consistent or not, converged or not) and the verdict per
-  output channel; the identified sensor errors (Table 1 of the paper), with the true values
-  when the flight is simulated; the datum offsets (barometric reference, terrain height) in
-  their own table, since they are not sensor errors; other estimated parameters (wind,
-  delays); every warning, including each caveat of the reader's notes; the run details
-  (software, command, input file and its SHA-256, method, convergence, noise levels and
-  configuration) and a sign-off block.
-* **Figures**, numbered and captioned: the reconstructed flight path (ground track coloured by
-  time, height), air data, measured against corrected inputs, wind when estimated, the
-  initial check (Figs. 2, 3), the check after identification with residuals (Figs. 4 to 6).
+* **First page**: the verdict (consistent or not, converged or not) and five lines under it
+  (issue 22): what was checked, what could not be and why, the caveats (the warnings that are
+  the record's caveats), the sensor errors that differ from nominal, the input faults; the
+  verdict per output channel; the input faults in a paragraph (how many, in which inputs,
+  when, the largest few), their full list being the last appendix; the identified sensor
+  errors (Table 1 of the paper), with the true values when the flight is simulated; the datum
+  offsets (barometric reference, terrain height) in their own table, since they are not
+  sensor errors; other estimated parameters (wind, delays); every warning, the caveats first;
+  the run details (software, command, input file and its SHA-256, method, convergence, noise
+  levels and configuration) and a sign-off block.
+* **Figures**, numbered and captioned, on the time since take-off when the log gives one, the
+  log's flight modes shaded and its arming and landing marked: the reconstructed flight path
+  (ground track coloured by time, height), air data when the record measures any, measured
+  against corrected inputs, wind when estimated, the initial check (Figs. 2, 3), the check
+  after identification with residuals (Figs. 4 to 6).
 * **Appendix**: residual statistics, convergence (figure and table), samples per channel and
-  the record's notes, the onboard estimator's biases (when logged), the correlation matrix.
+  the record's notes, the onboard estimator's biases (when logged), the correlation matrix,
+  every input fault.
 
 Figures are SVG (:mod:`smoothid.report.svg`), embedded as ``data:`` images; styles are
 inline; the page loads nothing from elsewhere and has no script. Print CSS keeps headings
-with what follows them and figures whole. All text from data is escaped.
+with what follows them, figures and short tables whole, never leaves a table's first or last
+row alone on a page, and prints the report id (:func:`report_id`, a hash of the inputs) and
+the page number at the foot of every page. All text from data is escaped.
 """
 
 from __future__ import annotations
@@ -682,6 +690,11 @@ def _summary_lines(result, faults_anchor: tuple[str, str] | None) -> list[tuple[
                   + (f"; the other {small} lie within." if small else "."))
     else:
         errors = f"none of the {small} estimated sensor errors differs from nominal by {SIGNIFICANT:g} standard errors."
+    truth = [r for r in groups["sensor"] if _truth_value(result, r) is not None and _identifiable(r)
+             and (_finite(getattr(r, "stderr", None)) or 0) > 0]
+    if truth:  # a simulated flight: the Table 1 column against the true values
+        near = sum(abs(float(r.value) - _truth_value(result, r)) <= 2.0 * float(r.stderr) for r in truth)
+        errors += f" Against the true values: {near} of {len(truth)} within 2 standard errors."
     lines.append(("Errors", _e(errors) + ' (<a href="#parameters">Table 1</a>)'))
     # 5 the input faults
     faults = fault_rows(result)
