@@ -482,3 +482,37 @@ def test_python_api(result, tmp_path):
     path = result.write_report(tmp_path / "r")
     assert path.name == "report.html" and path.read_text().startswith("<!DOCTYPE html>")
 
+
+
+def test_time_axis_modes_and_arming_from_the_log(result):
+    """Issue 22: a record whose log gives a take-off is drawn in seconds since it, its flight
+    modes shaded (a band per mode change inside the segment, named in the legend) and its
+    arming and landing marked; a table without events keeps the segment's own start."""
+    from smoothid.io.flights import events_frame
+    from smoothid.report.figures import make_figure, time_axis
+    from smoothid.report.svg import Band, VLine
+
+    rec = result.segments[0].record
+    t0, t1 = float(rec.time[0]), float(rec.time[-1])
+    assert time_axis(result.segments[0]) == (t0, "time since the segment start [s]")
+    d = t1 - t0
+    takeoff = t0 + 0.1 * d
+    events = events_frame([(t0 - 30.0, "arming", "armed", "STAT.ArmS"), (t0 - 30.0, "mode", "MANUAL", "m"),
+                           (t0 + 0.3 * d, "mode", "AUTO_MISSION", "m"), (t0 + 0.6 * d, "mode", "MANUAL", "m"),
+                           (t0 + 0.9 * d, "landed", "landed", "l"), (t1 + 5.0, "arming", "disarmed", "STAT.ArmS")])
+    logged = _variant(result, record=dataclasses.replace(rec, events=events, takeoff_time=takeoff))
+    fig = make_figure(logged, "inputs")
+    assert fig.xlabel == "time since take-off [s]"
+    first = fig.rows[0][0]
+    assert np.nanmin(first.items[-1].x) == pytest.approx(t0 - takeoff)  # the series, shifted
+    bands = [(b.x0, b.x1, b.mode) for b in first.items if isinstance(b, Band)]
+    assert bands == [(pytest.approx(-0.1 * d), pytest.approx(0.2 * d), "MANUAL"),
+                     (pytest.approx(0.2 * d), pytest.approx(0.5 * d), "AUTO_MISSION"),
+                     (pytest.approx(0.5 * d), pytest.approx(0.9 * d), "MANUAL")]
+    lines = [(v.x, v.text) for v in first.items if isinstance(v, VLine)]
+    assert lines == [(pytest.approx(0.8 * d), "landed")]  # arming and disarming lie outside
+    assert [v.text for v in fig.rows[1][0].items if isinstance(v, VLine)] == [None]  # named once
+    assert [s.label for s in fig.legend[-2:]] == ["mode MANUAL", "mode AUTO_MISSION"]
+    assert figure_png(logged, "inputs", dpi=30)[:8] == PNG_MAGIC
+    html = render_report(logged)
+    assert "time since take-off [s]" in _svgs(html)[1] and ">mode AUTO_MISSION</text>" in _svgs(html)[1]
