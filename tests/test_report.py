@@ -516,3 +516,14 @@ def test_time_axis_modes_and_arming_from_the_log(result):
     assert figure_png(logged, "inputs", dpi=30)[:8] == PNG_MAGIC
     html = render_report(logged)
     assert "time since take-off [s]" in _svgs(html)[1] and ">mode AUTO_MISSION</text>" in _svgs(html)[1]
+
+
+def test_air_data_figure_only_when_the_record_measures_air_data(result):
+    """Issue 22: the VSRA record has no air-data channel, so no air-data figure (its kinematic
+    V, alpha, beta stay in smoothed.csv); the same record with an airspeed column has one."""
+    assert "air_data" not in available_figures(result) and "V" in result.smoothed.columns
+    rec = result.segments[0].record
+    airspeed = dataclasses.replace(rec, channels=rec.channels.assign(V=np.full(len(rec), 30.0)))
+    with_air = _variant(result, record=airspeed)
+    assert "air_data" in available_figures(with_air)
+    assert 'alt="air data"' in render_report(with_air)
