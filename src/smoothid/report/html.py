@@ -563,7 +563,7 @@ def _input_faults(result, appendix: tuple[str, str] | None = None) -> str | None
     lo, hi = min(f["since"] for f in shown), max(f["until"] for f in shown)
     worst = sorted(shown, key=lambda f: -f["sigmas"])[:WORST_FAULTS]
     word = _time_word(result)
-    worst_text = "; ".join(f"{_e(f['channel'])} {_e(f['kind'])} of {_e(format_number(f['sigmas'], 3))} \u03c3 at "
+    worst_text = "; ".join(f"{_e(f['channel'])} {_e(f['kind'])} of {_e(format_number(f['sigmas'], 3))}\u00a0\u03c3 at "
                            f"{_e(_span(f['since'], f['until']))} s" + (f" (segment {f['segment']})" if several else "")
                            for f in worst)
     full = f' The full list is <a href="#{appendix[0]}">appendix {_e(appendix[1])}</a>.' if appendix else ""
