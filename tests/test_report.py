@@ -88,9 +88,10 @@ def test_self_contained(page):
 
 def test_embedded_images_are_svg(page):
     images = _images(page)
-    # flight path, air data, inputs; initial check: attitudes + 2 radars; after: attitudes +
-    # 2 radars; convergence (figures are SVG since issue 12, and the flight path is new)
-    assert len(images) == 10
+    # flight path, inputs; initial check: attitudes + 2 radars; after: attitudes + 2 radars;
+    # convergence (figures are SVG since issue 12; no air data in this record, so no air-data
+    # figure since issue 22)
+    assert len(images) == 9
     for svg in _svgs(page):
         assert svg.startswith("<svg") and svg.endswith("</svg>")
 
@@ -230,13 +231,13 @@ def test_missing_radar_and_attitudes(result):
     att = _variant(result, outputs=("phi", "theta", "psi"))
     assert not any("radar" in n for n in available_figures(att))
     no_radar = render_report(att, dpi=40)
-    assert len(_images(no_radar)) == 6  # flight path, air data, inputs, initial and after attitudes, convergence
+    assert len(_images(no_radar)) == 5  # flight path, inputs, initial and after attitudes, convergence
     assert "Radar radar1" not in no_radar.split('<section id="samples">')[0]
     assert figure_png(att, "overview", dpi=30)[:8] == PNG_MAGIC
     radar_only = ("radar1_range", "radar1_bearing", "radar1_elevation")
     res = _variant(result, outputs=radar_only)
     html = render_report(res, dpi=40)
-    assert len(_images(html)) == 6  # flight path, air data, inputs, initial and after radar1, convergence
+    assert len(_images(html)) == 5  # flight path, inputs, initial and after radar1, convergence
     assert "attitudes" not in available_figures(res)
     assert figure_png(res, "overview")[:8] == PNG_MAGIC
 
@@ -303,7 +304,7 @@ def test_first_page_order_and_verdict(page, result):
 def test_figures_numbered_and_captioned(page):
     numbers = [int(n) for n in re.findall(r"<figcaption><b>Figure (\d+)\.</b>", page)]
     assert numbers == list(range(1, len(_images(page)) + 1))
-    for alt in ("flight path", "air data", "inputs"):
+    for alt in ("flight path", "inputs"):
         assert f'alt="{alt}"' in page
 
 
@@ -313,6 +314,27 @@ def test_print_css_keeps_headings_with_figures(page):
     # the heading and the first figure are one unbreakable block
     assert figures.index('<div class="keep">') < figures.index("<h2>") < figures.index("</figure>") \
         < figures.index("</div>")
+
+
+def test_print_keeps_table_rows_together_and_numbers_pages(page, result):
+    """Issue 22: a short table is never split, a long one never leaves its first or last row
+    alone on a page; every printed page carries the report id and its number."""
+    from smoothid.report.html import WHOLE_TABLE_ROWS, report_id
+
+    style = page[page.index("<style>"): page.index("</style>")]
+    assert "table.whole{break-inside:avoid}" in style
+    assert "tbody tr:first-child,tbody tr:nth-last-child(2){break-after:avoid}" in style
+    for table in re.findall(r"<table[^>]*>.*?</table>", page, flags=re.S):
+        rows = table.count("<tr>") - table.count("<thead><tr>")
+        if "<thead>" in table:
+            assert ('class="whole' in table or ' whole"' in table) == (rows <= WHOLE_TABLE_ROWS), table[:200]
+    rid = report_id(result)
+    assert re.fullmatch(r"[0-9a-f]{12}", rid) and f'content:"smoothid report {rid}' in style
+    assert 'counter(page) " of " counter(pages)' in style
+    # a DataFrame has no file: its samples name it, so another record gives another id
+    rec = result.segments[0].record
+    shifted = dataclasses.replace(rec, channels=rec.channels + 1e-9)
+    assert report_id(_variant(result, record=shifted)) != rid
 
 
 def test_no_negative_zero_anywhere(page):
@@ -447,20 +469,39 @@ def test_sparse_channels_are_markers():
 
 def test_headings_on_their_natural_range():
     deg = math.pi / 180
-    # a heading from 10 to 80 deg, stored a turn up: shown 10 to 80, not 370 to 440
-    (a,) = natural_angle("psi", (np.linspace(10, 80, 50) + 360) * deg)
+    # a compass direction (GNSS course) from 10 to 80 deg, stored a turn up: shown 10 to 80
+    (a,) = natural_angle("course", (np.linspace(10, 80, 50) + 360) * deg)
     assert np.allclose([a.min(), a.max()], [10, 80])
     # crossing north, 350 -> 20 deg: shown -10 .. 20, one branch, no wrap
     raw = np.mod(np.linspace(350, 380, 50), 360) * deg
-    (b,) = natural_angle("psi", raw)
+    (b,) = natural_angle("course", raw)
     assert b.min() > -11 and b.max() < 21 and np.all(np.abs(np.diff(b)) < 5)
     # more than a turn: [0, 360) with a break at each wrap
-    (c,) = natural_angle("psi", np.linspace(0, 3 * 360 - 10, 300) * deg)
+    (c,) = natural_angle("course", np.linspace(0, 3 * 360 - 10, 300) * deg)
     finite = c[np.isfinite(c)]
     assert finite.min() >= 0 and finite.max() < 360 and np.isinf(c).sum() == 2
     # attitudes on (-180, 180]
     (d,) = natural_angle("phi", np.array([350.0, 10.0]) * deg)
     assert np.allclose(d, [-10.0, 10.0])
+
+
+def test_yaw_is_drawn_on_plus_minus_180():
+    """Issue 22: yaw as PX4 and ArduPilot log it, on (-180, 180], broken only where it crosses
+    +-180 (a compass direction would be drawn 150 to 250 deg here, without a break)."""
+    deg = math.pi / 180
+    (south,) = natural_angle("psi", np.linspace(150, 250, 101) * deg)  # through south
+    finite = south[np.isfinite(south)]
+    assert finite.min() > -180 and finite.max() <= 180
+    assert np.isinf(south).sum() == 1  # the one crossing of +-180, drawn as a break
+    k = int(np.flatnonzero(np.isinf(south))[0])
+    assert south[k - 1] > 175 and south[k + 1] < -175
+    # north: from 10 deg left to 10 deg right of north, stored 0..360 as some logs do: one
+    # continuous line inside the range, no break at 0 deg
+    (north,) = natural_angle("psi", np.mod(np.linspace(-170, 170, 69), 360) * deg)
+    assert np.isfinite(north).all() and np.allclose(north, np.linspace(-170, 170, 69))
+    # several turns: always inside the range
+    (spin,) = natural_angle("psi", np.linspace(0, 1000, 400) * deg)
+    assert np.nanmax(np.abs(spin[np.isfinite(spin)])) <= 180
 
 
 def test_tick_labels_one_format_no_negative_zero():
@@ -485,3 +526,48 @@ def test_python_api(result, tmp_path):
     path = result.write_report(tmp_path / "r")
     assert path.name == "report.html" and path.read_text().startswith("<!DOCTYPE html>")
 
+
+
+def test_time_axis_modes_and_arming_from_the_log(result):
+    """Issue 22: a record whose log gives a take-off is drawn in seconds since it, its flight
+    modes shaded (a band per mode change inside the segment, named in the legend) and its
+    arming and landing marked; a table without events keeps the segment's own start."""
+    from smoothid.io.flights import events_frame
+    from smoothid.report.figures import make_figure, time_axis
+    from smoothid.report.svg import Band, VLine
+
+    rec = result.segments[0].record
+    t0, t1 = float(rec.time[0]), float(rec.time[-1])
+    assert time_axis(result.segments[0]) == (t0, "time since the segment start [s]")
+    d = t1 - t0
+    takeoff = t0 + 0.1 * d
+    events = events_frame([(t0 - 30.0, "arming", "armed", "STAT.ArmS"), (t0 - 30.0, "mode", "MANUAL", "m"),
+                           (t0 + 0.3 * d, "mode", "AUTO_MISSION", "m"), (t0 + 0.6 * d, "mode", "MANUAL", "m"),
+                           (t0 + 0.9 * d, "landed", "landed", "l"), (t1 + 5.0, "arming", "disarmed", "STAT.ArmS")])
+    logged = _variant(result, record=dataclasses.replace(rec, events=events, takeoff_time=takeoff))
+    fig = make_figure(logged, "inputs")
+    assert fig.xlabel == "time since take-off [s]"
+    first = fig.rows[0][0]
+    assert np.nanmin(first.items[-1].x) == pytest.approx(t0 - takeoff)  # the series, shifted
+    bands = [(b.x0, b.x1, b.mode) for b in first.items if isinstance(b, Band)]
+    assert bands == [(pytest.approx(-0.1 * d), pytest.approx(0.2 * d), "MANUAL"),
+                     (pytest.approx(0.2 * d), pytest.approx(0.5 * d), "AUTO_MISSION"),
+                     (pytest.approx(0.5 * d), pytest.approx(0.9 * d), "MANUAL")]
+    lines = [(v.x, v.text) for v in first.items if isinstance(v, VLine)]
+    assert lines == [(pytest.approx(0.8 * d), "landed")]  # arming and disarming lie outside
+    assert [v.text for v in fig.rows[1][0].items if isinstance(v, VLine)] == [None]  # named once
+    assert [s.label for s in fig.legend[-2:]] == ["mode MANUAL", "mode AUTO_MISSION"]
+    assert figure_png(logged, "inputs", dpi=30)[:8] == PNG_MAGIC
+    html = render_report(logged)
+    assert "time since take-off [s]" in _svgs(html)[1] and ">mode AUTO_MISSION</text>" in _svgs(html)[1]
+
+
+def test_air_data_figure_only_when_the_record_measures_air_data(result):
+    """Issue 22: the VSRA record has no air-data channel, so no air-data figure (its kinematic
+    V, alpha, beta stay in smoothed.csv); the same record with an airspeed column has one."""
+    assert "air_data" not in available_figures(result) and "V" in result.smoothed.columns
+    rec = result.segments[0].record
+    airspeed = dataclasses.replace(rec, channels=rec.channels.assign(V=np.full(len(rec), 30.0)))
+    with_air = _variant(result, record=airspeed)
+    assert "air_data" in available_figures(with_air)
+    assert 'alt="air data"' in render_report(with_air)
