@@ -55,22 +55,18 @@ def test_check_writes_the_documented_outputs(case, tmp_path):
         pd.read_csv(folder / "flight.csv").to_numpy(dtype=float), sim.data.to_numpy(dtype=float), equal_nan=True)
 
 
-def test_estimate_option_overrides_the_configuration(case, tmp_path):
+def test_estimate_option_overrides_the_configuration_and_not_converged_exits_3_with_the_report(case, tmp_path):
+    """Which parameters, not their values, is the first point: no iteration is needed for it,
+    and none allowed is the second point (exit 3, the outputs written all the same). One check
+    for both: each costs a compilation of its own."""
     _, folder = case
     res = runner.invoke(app, ["check", str(folder / "flight.csv"), "--config", str(folder / "config.toml"),
                               "--estimate", "p.bias,q.bias,r.bias", "--out", str(tmp_path), "--quiet",
-                              "--max-iterations", "1"])  # which parameters, not their values, is the point
-    assert res.exit_code in (0, 3), res.stderr
-    assert set(json.loads((tmp_path / "parameters.json").read_text())["parameters"]) == {"p.bias", "q.bias", "r.bias"}
-
-
-def test_not_converged_exits_3_and_still_writes_the_report(case, tmp_path):
-    _, folder = case
-    res = runner.invoke(app, ["check", str(folder / "flight.csv"), "--config", str(folder / "config.toml"),
-                              "--out", str(tmp_path), "--max-iterations", "0", "--quiet"])
+                              "--max-iterations", "0"])
     assert res.exit_code == 3, res.stderr
+    out = json.loads((tmp_path / "parameters.json").read_text())
+    assert set(out["parameters"]) == {"p.bias", "q.bias", "r.bias"} and out["converged"] is False
     assert (tmp_path / "report.html").exists()
-    assert json.loads((tmp_path / "parameters.json").read_text())["converged"] is False
 
 
 def _csv(tmp_path, df, name="bad.csv"):
