@@ -61,3 +61,15 @@ def vsra_short():
 
     sim = vsra_case(seed=0, duration=60.0)
     return sim, config_from_dict(tomllib.loads(sim.config_toml()))
+
+
+#: The files with the longest single items (the real-log checks, the batch clusters, the
+#: coloured-error checks), collected first: pytest-xdist's --dist loadfile hands out files in
+#: collection order, so a long file taken last would leave one worker alone at the end.
+LONGEST_FIRST = ("test_logs_check.py", "test_batch_scheduler.py", "test_logs_onboard.py", "test_coloured.py",
+                 "test_batch_local.py", "test_wind_delays.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONGEST_FIRST)))  # stable: files keep their order
