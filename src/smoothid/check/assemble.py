@@ -75,6 +75,17 @@ def _segment_warnings(problem: CheckProblem, res, residual_stats: pd.DataFrame, 
     return warnings
 
 
+def _shifted_as(refit: CheckProblem, final: CheckProblem) -> CheckProblem:
+    """The refit's problem with the delay groups it shares with ``final`` shifted as there:
+    the identification's re-centring passes need not be repeated (the octorotor's refit spent
+    13 of its 23 sweeps on them). Only the point of expansion of the first-order delay model
+    moves; the refit still starts from the dead-reckoned record, not from the solution (started
+    from it, with the new causes free, it crawled and had not converged after 15 iterations)."""
+    mine = final.delay_bases()
+    shared = {g: v for g, v in mine.items() if g in refit.spec.delay_groups}
+    return refit.with_delay_bases({**refit.delay_bases(), **shared}) if shared else refit
+
+
 def _refit_explain(records, config: Config, problems, verdicts, method, options, per_segment, original):
     """Refit once, every segment together, with the likely causes of every inconsistent channel
     freed, and keep the causes the refit confirms. Freed: the delay of its group (its
@@ -113,7 +124,7 @@ def _refit_explain(records, config: Config, problems, verdicts, method, options,
     })
     quick = replace(options.identify, bfgs=replace(options.identify.bfgs, max_iterations=WHAT_IF_ITERATIONS))
     try:
-        refit = [build_problem(r, what_if) for r in records]
+        refit = [_shifted_as(build_problem(r, what_if), p) for r, p in zip(records, problems)]
         p2, sol, _ = identify_check(refit, method, quick, per_segment, estimate_noise=False,
                                  delay_passes=WHAT_IF_DELAY_PASSES)
     except InputError:  # a diagnostic that cannot run changes no verdict
