@@ -439,7 +439,7 @@ def test_a_bias_beyond_any_sensor_s_is_not_an_estimate(static_result):
 
 def test_a_delay_the_record_cannot_time_is_not_an_estimate(static_result):
     """Issue 20: a delay beyond max_delay (the shared 6.3 s ground record gave 6,315 ms) or with
-    a standard error above a quarter of it (the same record, re-centred: -42 +- 265 ms) is not
+    a standard error above a tenth of it (the same record, re-centred: -42 +- 265 ms) is not
     identifiable, with a warning naming it; a well-timed one (the octorotor's GNSS, 233 +- 5 ms)
     is left alone."""
     import math
@@ -454,7 +454,7 @@ def test_a_delay_the_record_cannot_time_is_not_an_estimate(static_result):
     assert list(out["identifiable"]) == [False, False, True]
     assert math.isnan(out.loc["far.delay", "stderr"]) and out.loc["timed.delay", "stderr"] == 0.005
     assert len(warnings) == 2 and "beyond the 1000 ms" in warnings[0] and "far.delay" in warnings[0]
-    assert "standard error (265 ms) above 25% of max_delay" in warnings[1]
+    assert "standard error (265 ms) above 10% of max_delay" in warnings[1]
     # Both rules follow the configured bound: 10 s allows all three.
     wide, none = with_bounded_delays(t, max_delay=10.0)
     assert list(wide["identifiable"]) == [True, True, True] and not none

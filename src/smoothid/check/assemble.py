@@ -244,9 +244,11 @@ def with_plausible_biases(table: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]
 
 
 #: A delay whose standard error exceeds this share of ``max_delay`` is not timed by the record:
-#: its two-sigma interval then spans half the range the check allows (a static or one-second
-#: record, whose channels barely change, gave 6,315 +- 429 ms and 960 ms).
-DELAY_RESOLUTION = 0.25
+#: its two-sigma interval then spans a fifth of the range the check allows, more than a 5 Hz
+#: receiver's sample interval at the default 1 s (the shared 6.3 s static record gave 6,315 +-
+#: 429 ms, then -42 +- 265 and -68 +- 232 ms as the passes changed; the flights with GNSS give
+#: 1-5 ms).
+DELAY_RESOLUTION = 0.1
 
 
 def with_bounded_delays(table: pd.DataFrame, max_delay: float) -> tuple[pd.DataFrame, list[str]]:

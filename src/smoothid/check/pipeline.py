@@ -64,7 +64,10 @@ MAX_DELAY_PASSES = 6
 #: except where a correlated error can take part of it (the octorotor's GNSS delay, beside its
 #: Gauss-Markov velocity errors, walked from 0.34 s to 0.14 s in 40 ms steps over six passes:
 #: weakly determined, said by its standard error and the verdict, not settled by more passes).
-MAX_DELAY_PASSES_AFTER_NOISE = 2
+#: One is enough for the model: a delay left one step of that walk (40 ms) from its shift errs
+#: by the second-order term 1/2 (tau - shift)^2 d2y/dt2, under 2 mm/s for a multirotor's 2 m/s^2
+#: changes of velocity, far below a GNSS velocity's noise (0.05-0.1 m/s).
+MAX_DELAY_PASSES_AFTER_NOISE = 1
 #: A delay this close to its shift (s) is not re-centred however fast the IMU: its first-order
 #: model is exact to far below the noise there, and a fast IMU's whole samples (12 ms at 81 Hz)
 #: would otherwise be re-centred pass after pass for a few milliseconds.
