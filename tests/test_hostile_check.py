@@ -458,3 +458,38 @@ def test_a_delay_the_record_cannot_time_is_not_an_estimate(static_result):
     # Both rules follow the configured bound: 10 s allows all three.
     wide, none = with_bounded_delays(t, max_delay=10.0)
     assert list(wide["identifiable"]) == [True, True, True] and not none
+
+
+def test_a_delay_driven_by_a_noisy_input_is_not_an_estimate(static_result):
+    """Issue 20: a velocity's delay term is driven by the measured specific force; where that
+    is mostly noise (a vibrating or point-sampled IMU: the PX4 crash log's reliability 0-0.19,
+    its delay 1.5 +- 0.9 ms against a cross-correlation of 182 ms) the delay is not identifiable
+    with the reason; a clean input (reliability near 1) leaves it alone. The reliability ratio
+    is 1 - noise variance / variance, pooled over the inputs: unit sines under white noise of
+    0.1 and of 3."""
+    import math
+    from types import SimpleNamespace
+
+    from smoothid.check.assemble import delay_regressors, input_reliability, with_bounded_delays
+
+    t = np.arange(4000) * 0.01
+    rng = np.random.default_rng(5)
+    sine = np.sin(2 * np.pi * 0.3 * t)
+    record = SimpleNamespace(channels=pd.DataFrame({"ax": sine + 0.1 * rng.normal(size=t.size),
+                                                    "ay": sine + 3.0 * rng.normal(size=t.size)}))
+    clean = input_reliability([record], ("ax",))
+    pooled = input_reliability([record], ("ax", "ay", "az"))  # az absent: left out
+    assert clean == pytest.approx(1 - 0.01 / 0.51, abs=0.02)
+    assert pooled == pytest.approx(max(0.0, 1 - 9.01 / (1.0 + 9.01)), abs=0.05)
+    assert input_reliability([record], ("p",)) is None
+    spec = SimpleNamespace(delays=(("gnss", ("x", "vn")), ("baro", ("h_baro",)), ("attitude", ("phi",))))
+    assert delay_regressors(spec) == {"gnss.delay": ("ax", "ay", "az"), "attitude.delay": ("p", "q", "r")}
+
+    base = static_result.parameters.iloc[:1].copy()
+    t2 = base.rename(index={base.index[0]: "gnss.delay"}).assign(value=0.0015, stderr=0.0009, identifiable=True)
+    out, warnings = with_bounded_delays(t2, max_delay=1.0, attenuated={"gnss.delay": (0.12, ("ax", "ay", "az"))})
+    assert not out.loc["gnss.delay", "identifiable"] and math.isnan(out.loc["gnss.delay", "stderr"])
+    assert len(warnings) == 1 and "driven by the measured ax, ay, az" in warnings[0]
+    assert "only 12% is signal" in warnings[0]
+    kept, none = with_bounded_delays(t2, max_delay=1.0)
+    assert kept.loc["gnss.delay", "identifiable"] and not none

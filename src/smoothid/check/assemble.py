@@ -251,21 +251,92 @@ def with_plausible_biases(table: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]
 DELAY_RESOLUTION = 0.1
 
 
-def with_bounded_delays(table: pd.DataFrame, max_delay: float) -> tuple[pd.DataFrame, list[str]]:
+#: A delay's first-order term is the output's rate along the noise-free dynamics, driven by the
+#: measured inputs (``aircraft/kinematic.py``: the specific force for a velocity, the rates for
+#: an attitude); where less than this share of an input's variance is signal, the term is mostly
+#: that input's noise and least squares pulls the delay toward zero with a small standard error
+#: (errors in variables). The PX4 crash log, vibrating at 4-7 m/s^2 per sample, gave 1.5 +- 0.9
+#: ms against the cross-correlation's 182 ms; the point-sampled mission log -0.4 +- 2.3 ms.
+DELAY_REGRESSOR_RELIABILITY = 0.5
+
+
+def input_reliability(records, inputs) -> float | None:
+    """The reliability ratio of the inputs ``inputs`` together, the smallest over ``records``
+    (each a :class:`~smoothid.io.FlightRecord`): ``1 - sum noise^2 / sum variance`` of their
+    samples, the noise by third differences (:func:`~smoothid.check.noise.estimate_noise_sigma`).
+    Pooled, because a delay's term mixes them (the specific force is rotated into each velocity
+    component): an input without excitation adds its noise and no signal. None when no record
+    has any of them."""
+    from .noise import estimate_noise_sigma
+
+    worst = None
+    for rec in records:
+        noise = total = 0.0
+        for c in inputs:
+            if c not in rec.channels.columns:
+                continue
+            v = rec.channels[c].to_numpy(dtype=float)
+            v = v[np.isfinite(v)]
+            if v.size < 8:
+                continue
+            noise += estimate_noise_sigma(v) ** 2
+            total += float(np.var(v))
+        if total > 0.0:
+            ratio = max(0.0, 1.0 - noise / total)
+            worst = ratio if worst is None else min(worst, ratio)
+    return worst
+
+
+def delay_regressors(spec) -> dict[str, tuple[str, ...]]:
+    """``<group>.delay`` -> the measured inputs its first-order term is driven by: the
+    accelerometers for a group with a velocity (m/s) channel, the gyros for one with an
+    attitude; a group of positions and heights alone has none (its rate is a velocity state)."""
+    out = {}
+    for g, chans in spec.delays:
+        inputs: tuple[str, ...] = ()
+        if any(channels.channel(c).si_unit == "m/s" for c in chans):
+            inputs += ("ax", "ay", "az")
+        if any(channels.channel(c).family == "attitude" for c in chans):
+            inputs += ("p", "q", "r")
+        if inputs:
+            out[f"{g}.delay"] = inputs
+    return out
+
+
+def with_bounded_delays(table: pd.DataFrame, max_delay: float, attenuated=None) -> tuple[pd.DataFrame, list[str]]:
     """The parameter table with every delay (``<group>.delay``, s) beyond ``max_delay`` or with
     a standard error above :data:`DELAY_RESOLUTION` times it marked not identifiable (no
     standard error), and one warning per such delay (issue 20: what cannot be seen is not a
     number). The first-order delay model is exact only near its whole-sample shift, which
-    ``max_delay`` bounds, so a value beyond it is an extrapolation, not an estimate."""
+    ``max_delay`` bounds, so a value beyond it is an extrapolation, not an estimate.
+    ``attenuated``: ``<group>.delay -> (reliability, inputs)`` of :func:`input_reliability` for
+    the delays whose regressor is mostly noise (:data:`DELAY_REGRESSOR_RELIABILITY`)."""
     out, warnings = table.copy(), []
+    attenuated = attenuated or {}
     for name, row in table.iterrows():
         if not str(name).endswith(".delay") or not bool(row["identifiable"]):
             continue
         value, err = float(row["value"]), float(row["stderr"])
-        if abs(value) <= max_delay and np.isfinite(err) and err <= DELAY_RESOLUTION * max_delay:
+        noisy = attenuated.get(str(name))
+        if abs(value) <= max_delay and np.isfinite(err) and err <= DELAY_RESOLUTION * max_delay and noisy is None:
             continue
-        why = (f"beyond the {max_delay * 1e3:.0f} ms that [delays] max_delay allows" if abs(value) > max_delay else
-               f"its standard error ({err * 1e3:.0f} ms) above {DELAY_RESOLUTION:.0%} of max_delay")
+        if abs(value) > max_delay:
+            why = f"beyond the {max_delay * 1e3:.0f} ms that [delays] max_delay allows"
+        elif not (np.isfinite(err) and err <= DELAY_RESOLUTION * max_delay):
+            why = f"its standard error ({err * 1e3:.0f} ms) above {DELAY_RESOLUTION:.0%} of max_delay"
+        else:
+            ratio, inputs = noisy
+            warnings.append(f"{name} is not identifiable: the fit put it at {value * 1e3:.0f} +- {err * 1e3:.0f} ms, "
+                            f"but its first-order term is driven by the measured {', '.join(inputs)}, of whose "
+                            "variance only "
+                            f"{ratio:.0%} is signal on this record (vibration, or a point-sampled IMU's aliasing): "
+                            "such a term pulls the estimate toward zero and shrinks its standard error, so it "
+                            "is not an estimate")
+            for col in ("stderr", "display_stderr", "stderr_cr"):
+                if col in out.columns:
+                    out.loc[name, col] = np.nan
+            out.loc[name, "identifiable"] = False
+            continue
         for col in ("stderr", "display_stderr", "stderr_cr"):
             if col in out.columns:
                 out.loc[name, col] = np.nan
@@ -342,7 +413,12 @@ def build_result(records, config: Config, problems, sol: JointSolution, labels, 
         factors = shared_correction_factors(problems, sol, disc, per_segment)
     table = _with_sandwich(table, sol, factors)
     table, implausible = with_plausible_biases(table)
-    table, untimed = with_bounded_delays(table, config.delays.max_delay)
+    noisy = {}
+    for name, inputs in delay_regressors(problems[0].spec).items():
+        ratio = input_reliability(records, inputs)
+        if ratio is not None and ratio < DELAY_REGRESSOR_RELIABILITY:
+            noisy[name] = (ratio, inputs)
+    table, untimed = with_bounded_delays(table, config.delays.max_delay, noisy)
     implausible = implausible + untimed
     info = np.asarray(sol.information)
     diag = np.stack([np.diag(m) for m in info], axis=1) if info.size else np.zeros((len(sol.names), count))
