@@ -221,6 +221,14 @@ def _coloured(verdicts) -> bool:
 PLAUSIBLE_BIAS = {"rad/s": math.radians(20.0), "m/s^2": 2.0 * 9.80665}
 
 
+def _not_an_estimate(table: pd.DataFrame, name: str) -> None:
+    """Mark row ``name`` of a parameter table (in place) not identifiable: no standard error."""
+    for col in ("stderr", "display_stderr", "stderr_cr"):
+        if col in table.columns:
+            table.loc[name, col] = np.nan
+    table.loc[name, "identifiable"] = False
+
+
 def with_plausible_biases(table: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
     """The parameter table with every input sensor's bias beyond :data:`PLAUSIBLE_BIAS` marked
     not identifiable (no standard error), and one warning per such bias."""
@@ -232,10 +240,7 @@ def with_plausible_biases(table: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]
         limit = PLAUSIBLE_BIAS.get(unit)
         if limit is None or abs(float(row["value"])) <= limit:
             continue
-        for col in ("stderr", "display_stderr", "stderr_cr"):
-            if col in out.columns:
-                out.loc[name, col] = np.nan
-        out.loc[name, "identifiable"] = False
+        _not_an_estimate(out, name)
         warnings.append(f"{name} = {float(row['display_value']):.4g} {row['display_unit']} is beyond any sensor's bias "
                         f"({limit * float(row['display_value']) / float(row['value']):.3g} {row['display_unit']}): "
                         "the data do not determine it, and it is not an estimate (on a record without velocities "
@@ -332,15 +337,9 @@ def with_bounded_delays(table: pd.DataFrame, max_delay: float, attenuated=None) 
                             f"{ratio:.0%} is signal on this record (vibration, or a point-sampled IMU's aliasing): "
                             "such a term pulls the estimate toward zero and shrinks its standard error, so it "
                             "is not an estimate")
-            for col in ("stderr", "display_stderr", "stderr_cr"):
-                if col in out.columns:
-                    out.loc[name, col] = np.nan
-            out.loc[name, "identifiable"] = False
+            _not_an_estimate(out, name)
             continue
-        for col in ("stderr", "display_stderr", "stderr_cr"):
-            if col in out.columns:
-                out.loc[name, col] = np.nan
-        out.loc[name, "identifiable"] = False
+        _not_an_estimate(out, name)
         warnings.append(f"{name} is not identifiable: the fit put it at {value * 1e3:.0f} ms, {why}; the record "
                         "does not change enough to time this group (a static or very short record), so it is "
                         "not an estimate")
