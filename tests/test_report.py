@@ -571,3 +571,19 @@ def test_air_data_figure_only_when_the_record_measures_air_data(result):
     with_air = _variant(result, record=airspeed)
     assert "air_data" in available_figures(with_air)
     assert 'alt="air data"' in render_report(with_air)
+
+
+def test_faults_the_log_flags_have_no_size_on_page_one(monkeypatch):
+    """A clipping or vibration flag of the log has no size in noise levels: page one names it
+    after the sized faults, never as "n/a sigma" (the PX4 crash log's report did)."""
+    from types import SimpleNamespace
+
+    from smoothid.report import html as H
+
+    rows = [dict(channel="ax", kind="clipping", sigmas=float("nan"), since=25.56, until=26.06, judged=True, segment=1),
+            dict(channel="q", kind="spike", sigmas=12.0, since=3.0, until=3.1, judged=True, segment=1)]
+    monkeypatch.setattr(H, "fault_rows", lambda result: rows)
+    monkeypatch.setattr(H, "_time_word", lambda result: "since take-off")
+    text = H._input_faults(SimpleNamespace(segments=[None]), ("faults", "F"))
+    assert "n/a" not in text and "q spike of 12" in text and "ax clipping (flagged in the log) at 25.56" in text
+    assert text.index("q spike") < text.index("ax clipping")

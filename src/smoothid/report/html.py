@@ -562,9 +562,16 @@ def _input_faults(result, appendix: tuple[str, str] | None = None) -> str | None
         per[f["channel"]] = per.get(f["channel"], 0) + 1
     where = ", ".join(f"{c} ({n})" for c, n in per.items())
     lo, hi = min(f["since"] for f in shown), max(f["until"] for f in shown)
-    worst = sorted(shown, key=lambda f: -f["sigmas"])[:WORST_FAULTS]
+    # A fault the log flags itself (clipping, vibration) has no size in noise levels: after the
+    # sized ones, never "n/a sigma", and never a NaN in the sort key (its order is undefined).
+    worst = sorted(shown, key=lambda f: (_finite(f["sigmas"]) is None, -(_finite(f["sigmas"]) or 0.0)))[:WORST_FAULTS]
     word = _time_word(result)
-    worst_text = "; ".join(f"{_e(f['channel'])} {_e(f['kind'])} of {_e(format_number(f['sigmas'], 3))}\u00a0\u03c3 at "
+
+    def size(f):
+        sig = _finite(f["sigmas"])
+        return f" of {_e(format_number(sig, 3))}\u00a0\u03c3" if sig is not None else " (flagged in the log)"
+
+    worst_text = "; ".join(f"{_e(f['channel'])} {_e(f['kind'])}{size(f)} at "
                            f"{_e(_span(f['since'], f['until']))} s" + (f" (segment {f['segment']})" if several else "")
                            for f in worst)
     full = f' The full list is <a href="#{appendix[0]}">appendix {_e(appendix[1])}</a>.' if appendix else ""
