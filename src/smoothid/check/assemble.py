@@ -318,32 +318,41 @@ def with_bounded_delays(table: pd.DataFrame, max_delay: float, attenuated=None) 
     the delays whose regressor is mostly noise (:data:`DELAY_REGRESSOR_RELIABILITY`)."""
     out, warnings = table.copy(), []
     attenuated = attenuated or {}
+    static = ("the record does not change enough to time this group (a static or very short record), so it is "
+              "not an estimate")
     for name, row in table.iterrows():
         if not str(name).endswith(".delay") or not bool(row["identifiable"]):
             continue
-        value, err = float(row["value"]), float(row["stderr"])
-        noisy = attenuated.get(str(name))
-        if abs(value) <= max_delay and np.isfinite(err) and err <= DELAY_RESOLUTION * max_delay and noisy is None:
-            continue
-        if abs(value) > max_delay:
-            why = f"beyond the {max_delay * 1e3:.0f} ms that [delays] max_delay allows"
-        elif not (np.isfinite(err) and err <= DELAY_RESOLUTION * max_delay):
-            why = f"its standard error ({err * 1e3:.0f} ms) above {DELAY_RESOLUTION:.0%} of max_delay"
+        value, err = float(row["value"]) * 1e3, float(row["stderr"]) * 1e3  # ms
+        if abs(value) > max_delay * 1e3:
+            reason = f"the fit put it at {value:.0f} ms, beyond the {max_delay * 1e3:.0f} ms that [delays] " \
+                     f"max_delay allows; {static}"
+        elif not (np.isfinite(err) and err <= DELAY_RESOLUTION * max_delay * 1e3):
+            reason = f"the fit put it at {value:.0f} ms, its standard error ({err:.0f} ms) above " \
+                     f"{DELAY_RESOLUTION:.0%} of max_delay; {static}"
+        elif str(name) in attenuated:
+            ratio, inputs = attenuated[str(name)]
+            reason = (f"the fit put it at {value:.0f} +- {err:.0f} ms, but its first-order term is driven by the "
+                      f"measured {', '.join(inputs)}, of whose variance only {ratio:.0%} is signal on this record "
+                      "(vibration, or a point-sampled IMU's aliasing): such a term pulls the estimate toward zero "
+                      "and shrinks its standard error, so it is not an estimate")
         else:
-            ratio, inputs = noisy
-            warnings.append(f"{name} is not identifiable: the fit put it at {value * 1e3:.0f} +- {err * 1e3:.0f} ms, "
-                            f"but its first-order term is driven by the measured {', '.join(inputs)}, of whose "
-                            "variance only "
-                            f"{ratio:.0%} is signal on this record (vibration, or a point-sampled IMU's aliasing): "
-                            "such a term pulls the estimate toward zero and shrinks its standard error, so it "
-                            "is not an estimate")
-            _not_an_estimate(out, name)
             continue
         _not_an_estimate(out, name)
-        warnings.append(f"{name} is not identifiable: the fit put it at {value * 1e3:.0f} ms, {why}; the record "
-                        "does not change enough to time this group (a static or very short record), so it is "
-                        "not an estimate")
+        warnings.append(f"{name} is not identifiable: {reason}")
     return out, warnings
+
+
+def attenuated_delays(records, spec) -> dict[str, tuple[float, tuple[str, ...]]]:
+    """``<group>.delay -> (reliability, inputs)`` for the delays of ``spec`` whose regressor
+    (:func:`delay_regressors`) is mostly noise on ``records`` (below
+    :data:`DELAY_REGRESSOR_RELIABILITY`), for :func:`with_bounded_delays`."""
+    out = {}
+    for name, inputs in delay_regressors(spec).items():
+        ratio = input_reliability(records, inputs)
+        if ratio is not None and ratio < DELAY_REGRESSOR_RELIABILITY:
+            out[name] = (ratio, inputs)
+    return out
 
 
 def _with_sandwich(table: pd.DataFrame, sol: JointSolution, factors) -> pd.DataFrame:
@@ -412,13 +421,8 @@ def build_result(records, config: Config, problems, sol: JointSolution, labels, 
         factors = shared_correction_factors(problems, sol, disc, per_segment)
     table = _with_sandwich(table, sol, factors)
     table, implausible = with_plausible_biases(table)
-    noisy = {}
-    for name, inputs in delay_regressors(problems[0].spec).items():
-        ratio = input_reliability(records, inputs)
-        if ratio is not None and ratio < DELAY_REGRESSOR_RELIABILITY:
-            noisy[name] = (ratio, inputs)
-    table, untimed = with_bounded_delays(table, config.delays.max_delay, noisy)
-    implausible = implausible + untimed
+    table, untimed = with_bounded_delays(table, config.delays.max_delay, attenuated_delays(records, problems[0].spec))
+    not_estimates = implausible + untimed
     info = np.asarray(sol.information)
     diag = np.stack([np.diag(m) for m in info], axis=1) if info.size else np.zeros((len(sol.names), count))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -427,7 +431,7 @@ def build_result(records, config: Config, problems, sol: JointSolution, labels, 
     corr = pd.DataFrame(sol.correlation, index=list(sol.names), columns=list(sol.names)).loc[table.index, table.index]
     # The record's caveats first, then the identification's, then each channel's.
     warnings = [] if sol.converged else [f"the identification did not converge: {sol.message}"]
-    warnings += implausible
+    warnings += not_estimates
 
     def add(seg, items):
         for w in items:
